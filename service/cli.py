@@ -1,0 +1,134 @@
+"""``fcm-people``: detect people in RGB-D files, train the models.
+
+    fcm-people detect --depth D.png [--color C.png] --intrinsics fx,fy,cx,cy \
+        [--floor-plane a,b,c,d | --sensor-height H [--pitch P] [--roll R]] --json [--overlay out.png]
+    fcm-people detect FRAME.pcd [...]
+    fcm-people train [--data DIR] [--out models/] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from service.core.frame import FloorPlane, Frame, FrameError, Intrinsics
+from service.core.models import ModelError
+
+__all__ = ["main"]
+
+
+def _floor_from_args(args: argparse.Namespace) -> FloorPlane | None:
+    if args.floor_plane is not None and args.sensor_height is not None:
+        raise FrameError("give the floor either as --floor-plane or as --sensor-height, not both")
+    if args.floor_plane is not None:
+        return FloorPlane.parse(args.floor_plane)
+    if args.sensor_height is not None:
+        return FloorPlane.from_sensor_pose(args.sensor_height, args.pitch, args.roll)
+    if args.pitch or args.roll:
+        raise FrameError("--pitch and --roll need --sensor-height")
+    return None
+
+
+def _frame_from_args(args: argparse.Namespace) -> Frame:
+    from service.core.io import frame_from_files, frame_from_pcd
+
+    floor = _floor_from_args(args)
+    intrinsics = Intrinsics.parse(args.intrinsics) if args.intrinsics else None
+    if args.pcd is not None:
+        if args.depth or args.color:
+            raise FrameError("give either a PCD file or --depth/--color images, not both")
+        return frame_from_pcd(args.pcd, intrinsics=intrinsics, floor=floor, frame_id=Path(args.pcd).name)
+    if not args.depth:
+        raise FrameError("nothing to read: give a PCD file or --depth D.png")
+    if intrinsics is None:
+        raise FrameError("--intrinsics fx,fy,cx,cy is required with --depth (a PCD file carries its own)")
+    return frame_from_files(
+        args.depth, args.color, intrinsics=intrinsics, floor=floor, frame_id=Path(args.depth).name
+    )
+
+
+def _detect(args: argparse.Namespace) -> int:
+    import cv2
+
+    from service.core.loading import load_detector
+    from service.core.overlay import draw_overlay
+    from service.core.results import detection_to_dict
+
+    frame = _frame_from_args(args)
+    detector = load_detector(args.models, mode=args.mode, target=args.target)
+    detection = detector.detect(frame)
+    if args.overlay:
+        image = draw_overlay(detection, frame.depth, frame.color)
+        if not cv2.imwrite(str(args.overlay), image[:, :, ::-1]):
+            raise FrameError(f"could not write the overlay image {args.overlay}")
+    if args.json:
+        print(json.dumps(detection_to_dict(detection)))
+    else:
+        for d in detection.domains:
+            target = "" if d.target is None else f"  target {d.target:.3f}{' TARGET' if d.is_target else ''}"
+            print(
+                f"domain {d.id}: bbox {list(d.box)}  {d.height_m:.2f} x {d.width_m:.2f} m  "
+                f"human {d.human:.3f}{' HUMAN' if d.is_human else ''}{target}"
+            )
+        total = detection.timings["total_ms"]
+        print(f"{len(detection.domains)} gated domains of {detection.n_domains}; {total:.1f} ms")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from service.training import train_command
+
+    return train_command(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fcm-people", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    detect = commands.add_parser("detect", help="detect people in one RGB-D frame from files")
+    detect.add_argument("pcd", nargs="?", help="an organized PCD file (instead of --depth/--color)")
+    detect.add_argument("--depth", help="16-bit depth image in millimetres (PNG or TIFF)")
+    detect.add_argument("--color", help="colour image registered to the depth image (PNG or JPEG)")
+    detect.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels (estimated from a PCD when omitted)")
+    detect.add_argument("--floor-plane", help="a,b,c,d of the floor plane in the camera frame, metres")
+    detect.add_argument("--sensor-height", type=float, help="camera height above the floor, metres")
+    detect.add_argument("--pitch", type=float, default=0.0, help="camera pitch, degrees (down is positive)")
+    detect.add_argument("--roll", type=float, default=0.0, help="camera roll, degrees")
+    detect.add_argument("--json", action="store_true", help='print {"domains": [...]} as JSON')
+    detect.add_argument("--overlay", help="write an overlay PNG of the contours and memberships")
+    detect.add_argument(
+        "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
+    )
+    detect.add_argument("--mode", choices=["default", "paper"], default="default", help="pipeline variant")
+    detect.add_argument("--target", help="target colour model file")
+    detect.set_defaults(handler=_detect)
+
+    train = commands.add_parser("train", help="train the shape models from ../shared/data")
+    train.add_argument("--data", help="data directory (default: $FCM_PEOPLE_DATA or ../shared/data)")
+    train.add_argument("--out", default=None, help="where to write the model files (default: models/)")
+    train.add_argument("--seed", type=int, default=0, help="seed of the paper's random initial memberships")
+    train.add_argument("--folds", type=int, default=5, help="cross-validation folds of the report")
+    train.add_argument(
+        "--report-only", action="store_true", help="print the evaluation table, write no model"
+    )
+    train.set_defaults(handler=_train)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except (FrameError, ModelError, ValueError, FileNotFoundError) as exc:
+        print(f"fcm-people {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,596 @@
+"""Fuzzy colour histogram over the 13 categorical colours (paper §4.1, steps 1-6).
+
+A domain's colour feature is the mean, over its pixels, of each pixel's fuzzy membership to
+13 categorical colours.  The membership is the fuzzy c-means membership of eq 8 with fixed
+centres (the categorical colours) and, as distance, the CIEDE2000 colour difference between
+the pixel's and the centre's CIE L*a*b* values:
+
+====  ===========================================================  ==============================
+step  paper §4.1                                                   here
+====  ===========================================================  ==============================
+1     13 clusters centred on the L*a*b* of the categorical colours  :data:`CATEGORICAL_LAB`
+2     the domain's pixels, RGB -> L*a*b*                            :func:`srgb_to_lab`
+3     CIEDE2000 difference to each categorical colour               :func:`ciede2000`
+4     memberships by eq 8, m = 2.0                                  :func:`colour_memberships`
+5-6   memberships summed per bin, divided by the pixel count        :func:`fuzzy_colour_histogram`
+====  ===========================================================  ==============================
+
+:func:`build_membership_lut` tabulates steps 2-4 over a regular RGB grid, so that a histogram
+costs one table look-up per pixel instead of 13 CIEDE2000 evaluations.
+
+Conventions
+-----------
+- RGB is ``uint8`` in R, G, B order, sRGB-encoded (IEC 61966-2-1), as in ``frame.py``.
+- L*a*b* is float64 with L* in [0, 100], relative to the D65 white of sRGB.
+- Eq 8 is printed with the distance ratio inverted, ``||x - v_j||^2 / ||x - v_i||^2``, which
+  would give the *farthest* centre the largest membership.  Bezdek's form is used here:
+  ``mu_i = 1 / sum_j (d_i^2 / d_j^2)^(1/(m-1))``.
+
+The (75, 162, 143) puzzle
+-------------------------
+§4.1 says that the clothes pixel RGB (75, 162, 143) is nearest to gray (128, 128, 128) in RGB
+L2 distance (true: gray 64.7, cyan 163.8, green 165.0) and is "replaced with green or cyan"
+under CIEDE2000.  With the conversion implemented here (sRGB decoding, D65, CSS colours) its
+CIEDE2000 differences are gray 23.05, cyan 24.32, green 24.88 (colour-science 0.4.7 agrees:
+23.06, 24.32, 24.88): gray is still nearest, though all three are within 1.9, and its eq 8
+memberships are gray 0.183, cyan 0.165, green 0.157.  Hypotheses tried
+(``/work/scratch/colour/puzzle.py``, ``puzzle2.py``; ΔE00 to gray / green / cyan -> nearest):
+
+- OpenCV 8-bit Lab codes (``cvtColor`` on ``uint8``: L*255/100, a+128, b+128) used as
+  L*a*b*: 12.22 / 23.18 / 24.56 -> gray (orange second).  Does not reproduce; the same codes
+  with a BGR/RGB mix-up give orange.  Decoding the codes back, or OpenCV's float path, gives
+  the correct result (23.05 / 24.89 / 24.35).
+- D50 white: Bradford-adapted 23.03 / 24.85 / 24.36 -> gray; unadapted (D65 XYZ over the D50
+  white) 21.23 / 30.94 / 24.19 -> gray.  Does not reproduce.
+- Pixel read as BGR, i.e. (143, 162, 75): 24.89 / 20.40 / 37.71 -> green.  Reproduces "green"
+  (not cyan).  The RGB L2 statement holds in either order (gray 64.7 both ways).
+- No sRGB decoding (gamma-encoded values taken as linear): 18.82 / 27.94 / 14.37 -> cyan.
+  Decoding twice: 22.89 / 15.75 / 50.07 -> green.  Each reproduces one of the two words.
+- CIEDE2000 with the textile parametric factor kL = 2 (kC = kH = 1): 22.28 / 21.56 / 15.44
+  -> cyan, then green, then gray.  The only variant that reproduces "green or cyan" as the two
+  nearest colours; the paper does not mention kL.
+- Other colour values: green := (0, 128, 128) teal or (0, 160, 0) makes green nearest;
+  green := lime (0, 255, 0) does not; gray := X11 (190, 190, 190) gives cyan 24.32, green 24.88,
+  gray 25.29 (but the paper quotes gray as 128).
+- Around the pixel (±12 per channel, 729 colours) the nearest colour is gray for 51%, green
+  25%, cyan 24%: the paper's sentence describes the clothes region, where such a mixture shows.
+
+Verdict: no single hypothesis is confirmed by the paper; the BGR reading (green) and kL = 2
+(cyan, green) reproduce its statement, and the suggested OpenCV 8-bit encoding does not.  The
+implementation keeps the standard conversion (sRGB, D65, kL = kC = kH = 1).
+
+References
+----------
+- "Human Detection by Fourier descriptors and Fuzzy Color Histograms with Fuzzy c-means method"
+  (the paper in ``paper.md``), §3 eq 8 and §4.1.
+- G. Sharma, W. Wu, E. N. Dalal, "The CIEDE2000 color-difference formula: Implementation
+  notes, supplementary test data, and mathematical observations", Color Res. Appl. 30(1):21-30,
+  2005.
+- IEC 61966-2-1:1999, Multimedia systems and equipment - Colour measurement and management -
+  Part 2-1: Default RGB colour space - sRGB.
+- J. C. Bezdek, R. Ehrlich, W. Full, "FCM: The fuzzy c-means clustering algorithm", Computers &
+  Geosciences 10(2-3):191-203, 1984.
+- J. Han, K.-K. Ma, "Fuzzy color histogram and its use in color image retrieval", IEEE Trans.
+  Image Processing 11(8):944-952, 2002.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "CATEGORICAL_COLOUR_NAMES",
+    "CATEGORICAL_LAB",
+    "CATEGORICAL_RGB",
+    "DEFAULT_LUT_LEVELS",
+    "build_membership_lut",
+    "ciede2000",
+    "colour_memberships",
+    "fuzzy_colour_histogram",
+    "lut_flat_index",
+    "srgb_to_lab",
+]
+
+CATEGORICAL_COLOUR_NAMES: Final[tuple[str, ...]] = (
+    "red",
+    "pink",
+    "orange",
+    "yellow",
+    "green",
+    "blue",
+    "purple",
+    "brown",
+    "white",
+    "gray",
+    "black",
+    "cyan",
+    "beige",
+)
+"""The 13 categorical colours of Uchikawa et al. in the order the paper lists them (§4.1)."""
+
+CATEGORICAL_RGB: Final[NDArray[np.uint8]] = np.array(
+    [
+        [255, 0, 0],  # red
+        [255, 192, 203],  # pink
+        [255, 165, 0],  # orange
+        [255, 255, 0],  # yellow
+        [0, 128, 0],  # green
+        [0, 0, 255],  # blue
+        [128, 0, 128],  # purple
+        [165, 42, 42],  # brown
+        [255, 255, 255],  # white
+        [128, 128, 128],  # gray
+        [0, 0, 0],  # black
+        [0, 255, 255],  # cyan
+        [245, 245, 220],  # beige
+    ],
+    dtype=np.uint8,
+)
+"""(13, 3) ``uint8`` sRGB values of the categorical colours, in :data:`CATEGORICAL_COLOUR_NAMES` order.
+
+These are the CSS (CSS Color Module Level 4) named colours.  The paper gives the values in its
+Fig. 4, which is missing from our copy; the two values its text quotes, green (0, 128, 0) and
+gray (128, 128, 128), are exactly the CSS ones, so CSS is taken for all 13.
+"""
+CATEGORICAL_RGB.setflags(write=False)
+
+# sRGB (IEC 61966-2-1): linear RGB -> CIE XYZ (Y of white = 1) and the D65 white it implies.
+# The white is the row sums of the standard's 4-digit matrix, Xn, Yn, Zn = 0.9505, 1.0000, 1.0890
+# (x, y = 0.3127, 0.3290), so that RGB white maps to L*, a*, b* = 100, 0, 0 exactly.
+_M_SRGB_TO_XYZ: Final[NDArray[np.float64]] = np.array(
+    [
+        [0.4124, 0.3576, 0.1805],
+        [0.2126, 0.7152, 0.0722],
+        [0.0193, 0.1192, 0.9505],
+    ]
+)
+_XYZ_N_D65: Final[NDArray[np.float64]] = _M_SRGB_TO_XYZ.sum(axis=1)
+
+_N_COLOURS: Final[int] = len(CATEGORICAL_COLOUR_NAMES)
+
+
+# --------------------------------------------------------------------------------------------
+# Validation helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _check_rgb(rgb: ArrayLike, name: str) -> NDArray[np.uint8]:
+    array = np.asarray(rgb)
+    if array.dtype != np.uint8:
+        raise ValueError(f"{name}: expected dtype uint8, got {array.dtype}")
+    if array.ndim < 1 or array.shape[-1] != 3:
+        raise ValueError(f"{name}: expected shape (..., 3), got {array.shape}")
+    return array
+
+
+def _check_lab(lab: ArrayLike, name: str) -> NDArray[np.float64]:
+    array = np.asarray(lab)
+    if array.dtype.kind not in "iuf":
+        raise ValueError(f"{name}: expected a real numeric dtype (float64 L*a*b*), got {array.dtype}")
+    if array.ndim < 1 or array.shape[-1] != 3:
+        raise ValueError(f"{name}: expected shape (..., 3), got {array.shape}")
+    array = array.astype(np.float64, copy=False)
+    if np.isnan(array).any():
+        raise ValueError(f"{name}: L*a*b* values must not be NaN")
+    if not np.isfinite(array).all():
+        raise ValueError(f"{name}: L*a*b* values must be finite, got infinity")
+    return array
+
+
+def _check_m(m: float) -> float:
+    m = float(m)
+    if not (np.isfinite(m) and m > 1.0):
+        raise ValueError(f"m (degree of fuzziness): expected a finite value > 1, got {m}")
+    return m
+
+
+# --------------------------------------------------------------------------------------------
+# Step 2: sRGB -> CIE L*a*b* (D65)
+# --------------------------------------------------------------------------------------------
+
+
+def _srgb01_to_lab(RGB: NDArray[np.float64]) -> NDArray[np.float64]:
+    """sRGB-encoded float values in [0, 1], shape (..., 3) -> L*a*b* (no validation)."""
+    # IEC 61966-2-1 decoding (the "gamma" curve) to linear RGB.
+    RGB_l = np.where(RGB <= 0.04045, RGB / 12.92, ((RGB + 0.055) / 1.055) ** 2.4)
+    XYZ = RGB_l @ _M_SRGB_TO_XYZ.T
+    XYZ_r = XYZ / _XYZ_N_D65
+    # CIE 1976 L*a*b*: f(t) = t^(1/3) above (6/29)^3, the linear segment below.
+    epsilon = (6.0 / 29.0) ** 3
+    f = np.where(XYZ_r > epsilon, np.cbrt(XYZ_r), XYZ_r / (3.0 * (6.0 / 29.0) ** 2) + 4.0 / 29.0)
+    f_X, f_Y, f_Z = f[..., 0], f[..., 1], f[..., 2]
+    L = 116.0 * f_Y - 16.0
+    a = 500.0 * (f_X - f_Y)
+    b = 200.0 * (f_Y - f_Z)
+    return np.stack([L, a, b], axis=-1)
+
+
+def srgb_to_lab(rgb: ArrayLike) -> NDArray[np.float64]:
+    """Convert 8-bit sRGB to CIE L*a*b* under D65 (§4.1 step 2).
+
+    Parameters
+    ----------
+    rgb : ndarray of uint8, shape (..., 3)
+        sRGB-encoded colours in R, G, B order.
+
+    Returns
+    -------
+    lab : ndarray of float64, shape (..., 3)
+        L* in [0, 100], a*, b* (about -128..128).
+
+    Raises
+    ------
+    ValueError
+        If ``rgb`` is not ``uint8`` or its last axis is not of length 3.
+
+    Notes
+    -----
+    Values are decoded with the IEC 61966-2-1 transfer function (linear below 0.04045, else
+    ``((V + 0.055) / 1.055) ** 2.4``), mapped to XYZ with the standard's matrix and converted to
+    CIE 1976 L*a*b* relative to the D65 white Xn, Yn, Zn = 0.9505, 1.0000, 1.0890 (the matrix's
+    row sums, chromaticity x, y = 0.3127, 0.3290), so that white is L*a*b* = (100, 0, 0).
+    """
+    RGB = _check_rgb(rgb, "rgb")
+    return _srgb01_to_lab(RGB.astype(np.float64) / 255.0)
+
+
+# --------------------------------------------------------------------------------------------
+# Step 3: CIEDE2000
+# --------------------------------------------------------------------------------------------
+
+
+def _pow7(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``x ** 7`` by multiplication: about 10x faster than ``np.power`` with a float exponent."""
+    x_2 = x * x
+    x_7: NDArray[np.float64] = x_2 * x_2 * x_2 * x
+    return x_7
+
+
+def ciede2000(lab1: ArrayLike, lab2: ArrayLike) -> NDArray[np.float64]:
+    """CIEDE2000 colour difference ΔE00 between L*a*b* colours (§4.1 step 3).
+
+    Parameters
+    ----------
+    lab1, lab2 : array_like of real numbers, shape (..., 3)
+        CIE L*a*b* colours; the leading shapes broadcast against each other.
+
+    Returns
+    -------
+    delta_E00 : ndarray of float64, shape = broadcast leading shape
+        The difference, with parametric factors kL = kC = kH = 1.
+
+    Raises
+    ------
+    ValueError
+        If either input is not numeric, its last axis is not of length 3, it holds NaN or
+        infinity, or the two do not broadcast.
+
+    Notes
+    -----
+    Implements eqs 1-22 of Sharma, Wu & Dalal (2005), following their implementation notes:
+
+    - h' = atan2(b*, a') in degrees in [0, 360), and h' = 0 where a' = b* = 0 (eq 7).
+    - Δh' = 0 where C'1 C'2 = 0; otherwise h'2 - h'1 brought into [-180, 180] (eq 10).
+    - The mean hue h̄' is h'1 + h'2 where C'1 C'2 = 0; (h'1 + h'2) / 2 where |h'1 - h'2| <= 180;
+      otherwise (h'1 + h'2 ± 360) / 2, with + when h'1 + h'2 < 360 and - when >= 360 (eq 14).
+    - The formula is symmetric in its two inputs.  Pairs whose hue difference is exactly 180°
+      (Sharma's pairs 13-15) sit on the discontinuity of the mean hue, so the last ulp of
+      ``arctan2`` can move them between 4.8045 and 4.7461.
+    """
+    Lab_1 = _check_lab(lab1, "lab1")
+    Lab_2 = _check_lab(lab2, "lab2")
+    try:
+        np.broadcast_shapes(Lab_1.shape, Lab_2.shape)
+    except ValueError:
+        raise ValueError(
+            f"lab1 and lab2: expected broadcastable shapes (..., 3), got {Lab_1.shape} and {Lab_2.shape}"
+        ) from None
+
+    L_1, a_1, b_1 = Lab_1[..., 0], Lab_1[..., 1], Lab_1[..., 2]
+    L_2, a_2, b_2 = Lab_2[..., 0], Lab_2[..., 1], Lab_2[..., 2]
+
+    # Eqs 2-7: a' stretched by G, then C' and h'.
+    C_1_ab = np.hypot(a_1, b_1)
+    C_2_ab = np.hypot(a_2, b_2)
+    C_bar_ab_7 = _pow7((C_1_ab + C_2_ab) / 2.0)
+    G = 0.5 * (1.0 - np.sqrt(C_bar_ab_7 / (C_bar_ab_7 + 25.0**7)))
+    a_p_1 = (1.0 + G) * a_1
+    a_p_2 = (1.0 + G) * a_2
+    C_p_1 = np.hypot(a_p_1, b_1)
+    C_p_2 = np.hypot(a_p_2, b_2)
+    # arctan2(0, 0) = 0, as eq 7 requires; the modulo maps (-180, 0) to (180, 360).
+    h_p_1 = np.degrees(np.arctan2(b_1, a_p_1)) % 360.0
+    h_p_2 = np.degrees(np.arctan2(b_2, a_p_2)) % 360.0
+
+    # Eqs 8-11: differences.
+    delta_L_p = L_2 - L_1
+    delta_C_p = C_p_2 - C_p_1
+    C_p_product = C_p_1 * C_p_2
+    h_p_diff = h_p_2 - h_p_1
+    delta_h_p = np.select(
+        [C_p_product == 0.0, h_p_diff > 180.0, h_p_diff < -180.0],
+        [0.0, h_p_diff - 360.0, h_p_diff + 360.0],
+        default=h_p_diff,
+    )
+    delta_H_p = 2.0 * np.sqrt(C_p_product) * np.sin(np.radians(delta_h_p) / 2.0)
+
+    # Eqs 12-14: means.
+    L_bar_p = (L_1 + L_2) / 2.0
+    C_bar_p = (C_p_1 + C_p_2) / 2.0
+    h_p_sum = h_p_1 + h_p_2
+    h_bar_p = np.select(
+        [C_p_product == 0.0, np.abs(h_p_diff) <= 180.0, h_p_sum < 360.0],
+        [h_p_sum, h_p_sum / 2.0, (h_p_sum + 360.0) / 2.0],
+        default=(h_p_sum - 360.0) / 2.0,
+    )
+
+    # Eqs 15-22: weighting functions and the rotation term.
+    T = (
+        1.0
+        - 0.17 * np.cos(np.radians(h_bar_p - 30.0))
+        + 0.24 * np.cos(np.radians(2.0 * h_bar_p))
+        + 0.32 * np.cos(np.radians(3.0 * h_bar_p + 6.0))
+        - 0.20 * np.cos(np.radians(4.0 * h_bar_p - 63.0))
+    )
+    delta_theta = 30.0 * np.exp(-(((h_bar_p - 275.0) / 25.0) ** 2))
+    C_bar_p_7 = _pow7(C_bar_p)
+    R_C = 2.0 * np.sqrt(C_bar_p_7 / (C_bar_p_7 + 25.0**7))
+    L_bar_p_50_2 = (L_bar_p - 50.0) ** 2
+    S_L = 1.0 + 0.015 * L_bar_p_50_2 / np.sqrt(20.0 + L_bar_p_50_2)
+    S_C = 1.0 + 0.045 * C_bar_p
+    S_H = 1.0 + 0.015 * C_bar_p * T
+    R_T = -np.sin(np.radians(2.0 * delta_theta)) * R_C
+
+    k_L = k_C = k_H = 1.0
+    term_L = delta_L_p / (k_L * S_L)
+    term_C = delta_C_p / (k_C * S_C)
+    term_H = delta_H_p / (k_H * S_H)
+    delta_E00: NDArray[np.float64] = np.sqrt(term_L**2 + term_C**2 + term_H**2 + R_T * term_C * term_H)
+    return delta_E00
+
+
+# --------------------------------------------------------------------------------------------
+# Steps 1 and 4: categorical centres and eq 8 memberships
+# --------------------------------------------------------------------------------------------
+
+CATEGORICAL_LAB: Final[NDArray[np.float64]] = srgb_to_lab(CATEGORICAL_RGB)
+"""(13, 3) L*a*b* of :data:`CATEGORICAL_RGB`: the fixed cluster centres of §4.1 step 1."""
+CATEGORICAL_LAB.setflags(write=False)
+
+
+def _memberships_from_distances(d: NDArray[np.float64], m: float) -> NDArray[np.float64]:
+    """Eq 8 (Bezdek's form) over the last axis of non-negative distances ``d``.
+
+    ``mu_i = 1 / sum_j (d_i / d_j)^(2/(m-1)) = w_i / sum_j w_j`` with ``w_j = (d_min / d_j)^p``,
+    ``p = 2/(m-1)``; scaling by the smallest distance keeps every ``w_j`` in [0, 1] (no
+    overflow).  Where ``d_min = 0`` the weights are 1 at the zero distances and 0 elsewhere, the
+    limit of eq 8, so a colour at a centre gets membership 1 there.
+    """
+    p = 2.0 / (m - 1.0)
+    d_min = d.min(axis=-1, keepdims=True)
+    zero = d == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(zero, 1.0, (d_min / np.where(zero, 1.0, d)) ** p)
+    mu: NDArray[np.float64] = w / w.sum(axis=-1, keepdims=True)
+    return mu
+
+
+def _lab_memberships(lab: NDArray[np.float64], m: float) -> NDArray[np.float64]:
+    """Steps 3-4 for L*a*b* colours of shape (..., 3) -> (..., 13), no validation."""
+    d = ciede2000(lab[..., np.newaxis, :], CATEGORICAL_LAB)
+    return _memberships_from_distances(d, m)
+
+
+def colour_memberships(rgb: ArrayLike, *, m: float = 2.0) -> NDArray[np.float64]:
+    """Fuzzy memberships of sRGB colours to the 13 categorical colours (§4.1 steps 2-4, eq 8).
+
+    Parameters
+    ----------
+    rgb : ndarray of uint8, shape (..., 3)
+        sRGB colours in R, G, B order.
+    m : float, keyword-only
+        Degree of fuzziness, > 1.  The paper sets 2.0 empirically (§4.1 step 4).
+
+    Returns
+    -------
+    mu : ndarray of float64, shape (..., 13)
+        Memberships in [0, 1] in :data:`CATEGORICAL_COLOUR_NAMES` order; they sum to 1 over
+        the last axis (eq 9).
+
+    Raises
+    ------
+    ValueError
+        If ``rgb`` is not ``uint8`` of shape (..., 3), or ``m`` is not a finite value > 1.
+
+    Notes
+    -----
+    With d_i the CIEDE2000 difference between the colour and categorical colour i,
+
+        mu_i = 1 / sum_j (d_i^2 / d_j^2)^(1/(m-1)),
+
+    which is eq 8 of the paper with its printed ratio inverted back to Bezdek's form (as
+    printed, the farthest colour would get the largest membership).  A colour exactly at a
+    categorical colour (d_i = 0) has membership 1 to it and 0 to the others.
+    """
+    RGB = _check_rgb(rgb, "rgb")
+    m = _check_m(m)
+    return _lab_memberships(srgb_to_lab(RGB), m)
+
+
+# --------------------------------------------------------------------------------------------
+# Lookup table over the RGB cube
+# --------------------------------------------------------------------------------------------
+
+# Measured by /work/scratch/colour/lut_measure.py: max per-bin |LUT - exact| histogram error over
+# the 423 PennFudan person masks (5.8 M pixels, 77-32k per domain), over 1000 random domains of
+# 1000 uniform pixels and 20 of 50k, the worst single pixel, build time and 50k-pixel LUT
+# histogram time (2-core VM, loaded; the exact histogram of 50k pixels takes ~190-210 ms):
+#   levels  build   size    PennFudan  rand 1k  rand 50k  1 pixel  LUT 50k
+#     32    0.16 s   1.7 MB  0.033      0.0011   0.00011   0.51     0.6 ms
+#     48    0.47 s   5.8 MB  0.0081     0.0010   0.00037   0.37     0.9 ms
+#     64    1.2 s   13.6 MB  0.0074     0.0005   0.00005   0.25     0.5-2 ms
+#     96    5.6 s   46 MB    0.0084     0.0007   0.00034   0.17     1.8 ms
+#    128   ~10 s   109 MB    0.0037     0.0003   0.00004   0.09     2.4 ms
+# The large errors sit where two centres are close (white-beige ΔE00 = 10.7): pale
+# pixels change membership fast within one cell and, in a real domain, do not average out.
+# 64 is the largest table that builds in about a second; it meets 0.005 on random pixels but
+# not on every real domain (worst 0.0074); only 128 meets it there, at 10 s and 109 MB.
+DEFAULT_LUT_LEVELS: Final[int] = 64
+
+_LUT_CHUNK: Final[int] = 16384  # cells per CIEDE2000 batch: bounds the temporaries to ~30 MB
+_GATHER_CHUNK: Final[int] = 8192  # pixels per table gather in the histogram (~0.4 MB, stays in cache)
+
+
+def _check_levels(levels: int) -> int:
+    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)):
+        raise ValueError(f"levels: expected an int in [1, 256], got {type(levels).__name__}")
+    if not 1 <= levels <= 256:
+        raise ValueError(f"levels: expected an int in [1, 256], got {levels}")
+    return int(levels)
+
+
+def build_membership_lut(levels: int = DEFAULT_LUT_LEVELS, m: float = 2.0) -> NDArray[np.float32]:
+    """Tabulate :func:`colour_memberships` over a ``levels``³ grid of the RGB cube.
+
+    Parameters
+    ----------
+    levels : int
+        Cells per RGB axis, 1..256.  Cell ``i`` of an axis holds the 8-bit values ``v`` with
+        ``v * levels // 256 == i`` (for a power of two, ``v >> (8 - log2(levels))``).
+    m : float
+        Degree of fuzziness, > 1 (§4.1 step 4).
+
+    Returns
+    -------
+    lut : ndarray of float32, shape (levels, levels, levels, 13)
+        ``lut[r, g, b]`` is the membership vector of the cell's centre colour, the 8-bit value
+        ``256 * (i + 0.5) / levels - 0.5`` on each axis (not rounded to an integer).
+
+    Raises
+    ------
+    ValueError
+        If ``levels`` is not an int in [1, 256] or ``m`` is not a finite value > 1.
+
+    Notes
+    -----
+    The cells are evaluated in chunks of a few thousand so that memory stays bounded; the
+    default 64³ table takes about a second and 13.6 MB.  Index it with :func:`lut_flat_index`.
+    """
+    levels = _check_levels(levels)
+    m = _check_m(m)
+    centres = (256.0 * (np.arange(levels) + 0.5) / levels - 0.5) / 255.0
+    lut = np.empty((levels**3, _N_COLOURS), dtype=np.float32)
+    grid_r, grid_g, grid_b = np.meshgrid(centres, centres, centres, indexing="ij")
+    RGB = np.stack([grid_r.ravel(), grid_g.ravel(), grid_b.ravel()], axis=-1)
+    for start in range(0, levels**3, _LUT_CHUNK):
+        stop = min(start + _LUT_CHUNK, levels**3)
+        lut[start:stop] = _lab_memberships(_srgb01_to_lab(RGB[start:stop]), m)
+    return lut.reshape(levels, levels, levels, _N_COLOURS)
+
+
+def lut_flat_index(rgb: ArrayLike, *, levels: int) -> NDArray[np.intp]:
+    """Flat cell index of sRGB colours into ``lut.reshape(-1, 13)`` of :func:`build_membership_lut`.
+
+    Parameters
+    ----------
+    rgb : ndarray of uint8, shape (..., 3)
+        sRGB colours in R, G, B order.
+    levels : int, keyword-only
+        Cells per axis of the table.
+
+    Returns
+    -------
+    index : ndarray of intp, shape (...)
+        ``(r_i * levels + g_i) * levels + b_i`` with ``c_i = c * levels // 256``.
+    """
+    RGB = _check_rgb(rgb, "rgb")
+    levels = _check_levels(levels)
+    RGB_i = RGB.astype(np.intp)
+    if levels & (levels - 1) == 0:
+        RGB_i >>= 8 - (levels.bit_length() - 1)
+    else:
+        RGB_i = RGB_i * levels // 256
+    index: NDArray[np.intp] = (RGB_i[..., 0] * levels + RGB_i[..., 1]) * levels + RGB_i[..., 2]
+    return index
+
+
+def _check_lut(lut: ArrayLike) -> NDArray[np.floating]:
+    table = np.asarray(lut)
+    if table.dtype.kind != "f":
+        raise ValueError(
+            f"lut: expected a float dtype (float32 from build_membership_lut), got {table.dtype}"
+        )
+    shape = table.shape
+    if not (len(shape) == 4 and shape[0] == shape[1] == shape[2] and shape[3] == _N_COLOURS):
+        raise ValueError(f"lut: expected shape (levels, levels, levels, {_N_COLOURS}), got {shape}")
+    _check_levels(shape[0])
+    return table
+
+
+# --------------------------------------------------------------------------------------------
+# Steps 5-6: the histogram
+# --------------------------------------------------------------------------------------------
+
+
+def fuzzy_colour_histogram(
+    pixels: ArrayLike, *, m: float = 2.0, lut: NDArray[np.floating] | None = None
+) -> NDArray[np.float64]:
+    """Fuzzy colour histogram of one domain's pixels (§4.1 steps 1-6).
+
+    Parameters
+    ----------
+    pixels : ndarray of uint8, shape (K, 3)
+        The domain's sRGB pixels in R, G, B order, K >= 1.
+    m : float, keyword-only
+        Degree of fuzziness, > 1 (§4.1 step 4).  Ignored when ``lut`` is given: the table
+        already holds memberships computed with its own ``m``.
+    lut : ndarray of float, shape (levels, levels, levels, 13), optional
+        A table from :func:`build_membership_lut`.  Without it the memberships are computed
+        exactly for every pixel.
+
+    Returns
+    -------
+    histogram : ndarray of float64, shape (13,)
+        Mean membership of the pixels to each categorical colour, in
+        :data:`CATEGORICAL_COLOUR_NAMES` order; it sums to 1.
+
+    Raises
+    ------
+    ValueError
+        If ``pixels`` is not ``uint8`` of shape (K, 3), K = 0, ``m`` is not a finite value > 1,
+        or ``lut`` is not a table of the expected shape.
+
+    Notes
+    -----
+    Step 5 sums each pixel's memberships into the bins; step 6 divides by the pixel count K.
+    With the default 64³ table each bin was within 0.0074 of the exact histogram on the 423
+    PennFudan person masks and within 0.0005 on random 1000-pixel domains (see the measurement
+    beside :data:`DEFAULT_LUT_LEVELS`).
+    """
+    RGB = _check_rgb(pixels, "pixels")
+    if RGB.ndim != 2:
+        raise ValueError(f"pixels: expected shape (K, 3), got {RGB.shape}")
+    K = RGB.shape[0]
+    if K == 0:
+        raise ValueError("pixels: the domain has no pixels (K = 0); its colour histogram is undefined")
+    if lut is None:
+        mu = colour_memberships(RGB, m=m)
+        histogram: NDArray[np.float64] = mu.sum(axis=0) / K
+        return histogram
+    table = _check_lut(lut)
+    table_flat = table.reshape(-1, _N_COLOURS)
+    index = lut_flat_index(RGB, levels=table.shape[0])
+    # Gather the rows in cache-sized chunks and sum each with a matrix-vector product: about
+    # 3x faster than one gather of all K rows followed by ``sum(axis=0)``.
+    chunk = min(K, _GATHER_CHUNK)
+    rows = np.empty((chunk, _N_COLOURS), dtype=table.dtype)
+    ones = np.ones(chunk, dtype=table.dtype)
+    histogram = np.zeros(_N_COLOURS, dtype=np.float64)
+    for start in range(0, K, chunk):
+        n = min(chunk, K - start)
+        np.take(table_flat, index[start : start + n], axis=0, out=rows[:n])
+        histogram += ones[:n] @ rows[:n]
+    return histogram / K

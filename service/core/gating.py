@@ -1,0 +1,91 @@
+"""Size gating of domains (paper §2.1).
+
+"The domains within an area of height 0.5 m - 1.9 m (in the y direction) and width
+0.3 m - 1.5 m (in the x direction) were to be detected as persons."  A domain's height is its
+extent along the up direction (the floor normal, or -y without a floor) and its width its
+extent across the view (see ``floor.height_and_width_axes``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import DetectorConfig
+from .labelling import Labelling
+
+__all__ = ["DomainStats", "domain_stats", "size_gate"]
+
+
+@dataclass(frozen=True, eq=False)
+class DomainStats:
+    """Per-domain measurements, each array of length ``n_domains``.
+
+    ``box`` is int ``(n, 4)`` ``[x0, y0, x1, y1]`` inclusive pixel bounds; heights and widths
+    are the min/max coordinates along the up and across axes in mm.
+    """
+
+    pixel_count: np.ndarray
+    box: np.ndarray
+    height_min: np.ndarray
+    height_max: np.ndarray
+    width_min: np.ndarray
+    width_max: np.ndarray
+
+    @property
+    def height_m(self) -> np.ndarray:
+        return (self.height_max - self.height_min) / 1000.0
+
+    @property
+    def width_m(self) -> np.ndarray:
+        return (self.width_max - self.width_min) / 1000.0
+
+
+def domain_stats(labelling: Labelling, height_mm: np.ndarray, width_mm: np.ndarray) -> DomainStats:
+    """Pixel counts, pixel boxes and metric extents of every domain, reduced run by run."""
+    n_domains = labelling.n_domains
+    image_width = labelling.shape[1]
+    run_lengths = np.diff(labelling.run_starts, append=len(labelling.pixels))
+    first = labelling.pixels[labelling.run_starts]
+    last = labelling.pixels[labelling.run_starts + run_lengths - 1]
+    row, col_first, col_last = first // image_width, first % image_width, last % image_width
+    domain = labelling.domain_of_run
+
+    def per_domain(ufunc: np.ufunc, values: np.ndarray, fill: int) -> np.ndarray:
+        out = np.full(n_domains, fill, dtype=values.dtype)
+        ufunc.at(out, domain, values)
+        return out
+
+    big = np.iinfo(np.int64).max
+    box = np.stack(
+        [
+            per_domain(np.minimum, col_first, big),
+            per_domain(np.minimum, row, big),
+            per_domain(np.maximum, col_last, -1),
+            per_domain(np.maximum, row, -1),
+        ],
+        axis=1,
+    )
+    return DomainStats(
+        pixel_count=np.bincount(domain, run_lengths, minlength=n_domains).astype(np.int64),
+        box=box,
+        height_min=labelling.reduce(height_mm, "min"),
+        height_max=labelling.reduce(height_mm, "max"),
+        width_min=labelling.reduce(width_mm, "min"),
+        width_max=labelling.reduce(width_mm, "max"),
+    )
+
+
+def size_gate(stats: DomainStats, config: DetectorConfig) -> np.ndarray:
+    """Indices of the domains whose size may be a person's (§2.1), in order of pixel count."""
+    height, width = stats.height_m, stats.width_m
+    keep = (
+        (stats.pixel_count >= config.min_pixels)
+        & (height >= config.min_height_m)
+        & (height <= config.max_height_m)
+        & (width >= config.min_width_m)
+        & (width <= config.max_width_m)
+    )
+    gated = np.flatnonzero(keep)
+    return gated[np.argsort(-stats.pixel_count[gated], kind="stable")]

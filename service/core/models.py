@@ -1,0 +1,270 @@
+"""Model files: trained FCM centres as versioned, human-readable JSON (never pickle).
+
+A model file holds what classification needs and where it came from::
+
+    {
+      "format": "fcm-people/shape-model",      # or "fcm-people/target-model"
+      "version": 1,
+      "name": "default",
+      "feature": {...},                          # the feature spec the centres were trained on
+      "fuzziness": 1.6,                          # m of eq 8
+      "threshold": 0.51,                         # decision threshold on the positive class
+      "classes": ["human", "non-human"],         # class 0 is the positive class
+      "cluster_classes": [0, 1],                 # class of each centre (several per class allowed)
+      "centres": [[...], [...]],
+      "standardise": null | {"mean": [...], "scale": [...]},
+      "provenance": {"data": ..., "counts": ..., "command": ..., "seed": ..., "date": ...}
+    }
+
+``ClassifierModel.membership`` is eq 8 against the centres (``fcm.fcm_membership``), summed
+over the centres of the positive class.  ``check_feature_spec`` refuses a file whose feature
+spec differs from the extractor's, naming each mismatch.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import DetectorConfig
+from .fcm import class_membership, fcm_membership
+
+__all__ = [
+    "SHAPE_FORMAT",
+    "TARGET_FORMAT",
+    "ClassifierModel",
+    "ModelError",
+    "colour_feature_spec",
+    "load_model",
+    "save_model",
+    "shape_feature_spec",
+]
+
+SHAPE_FORMAT = "fcm-people/shape-model"
+TARGET_FORMAT = "fcm-people/target-model"
+VERSION = 1
+
+
+class ModelError(ValueError):
+    """A model file is unreadable, malformed, or does not match the feature extractor."""
+
+
+def shape_feature_spec(config: DetectorConfig) -> dict[str, Any]:
+    """The parts of the configuration that define the shape features."""
+    return {
+        "kind": "p-type-fourier",
+        "order": config.fourier_order,
+        "n_features": 4 * config.fourier_order,
+        "contour": config.contour,
+        "resample_step_px": config.resample_step_px,
+        "resample_points": config.resample_points,
+        "dilation_px": config.dilation_px,
+        "upper_half": "above metric mid-height",
+    }
+
+
+def colour_feature_spec(config: DetectorConfig) -> dict[str, Any]:
+    """The parts of the configuration that define the colour features."""
+    from .colour import CATEGORICAL_COLOUR_NAMES
+
+    return {
+        "kind": "fuzzy-colour-histogram",
+        "colours": list(CATEGORICAL_COLOUR_NAMES),
+        "colour_values": "CSS named colours, sRGB, D65",
+        "difference": "CIEDE2000",
+        "fuzziness": config.colour_fuzziness,
+        "n_features": len(CATEGORICAL_COLOUR_NAMES),
+    }
+
+
+@dataclass(frozen=True, eq=False)
+class ClassifierModel:
+    """FCM centres with their feature spec, threshold and provenance."""
+
+    format: str
+    name: str
+    feature: dict[str, Any]
+    fuzziness: float
+    threshold: float
+    classes: tuple[str, ...]
+    cluster_classes: np.ndarray
+    centres: np.ndarray
+    standardise_mean: np.ndarray | None = None
+    standardise_scale: np.ndarray | None = None
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.format not in (SHAPE_FORMAT, TARGET_FORMAT):
+            raise ModelError(
+                f"unknown model format {self.format!r}; expected {SHAPE_FORMAT!r} or {TARGET_FORMAT!r}"
+            )
+        centres = np.asarray(self.centres, dtype=np.float64)
+        if centres.ndim != 2 or centres.shape[0] < 2:
+            raise ModelError(f"centres must be a list of at least 2 vectors, got shape {centres.shape}")
+        if not np.isfinite(centres).all():
+            raise ModelError("centres contain NaN or infinite values")
+        n_features = int(self.feature.get("n_features", -1))
+        if centres.shape[1] != n_features:
+            raise ModelError(f"centres have {centres.shape[1]} features, the feature spec says {n_features}")
+        cluster_classes = np.asarray(self.cluster_classes, dtype=np.int64)
+        if cluster_classes.shape != (centres.shape[0],):
+            raise ModelError(
+                f"cluster_classes needs one class per centre ({centres.shape[0]}), "
+                f"got shape {cluster_classes.shape}"
+            )
+        if len(self.classes) < 2 or cluster_classes.min() < 0 or cluster_classes.max() >= len(self.classes):
+            raise ModelError(
+                f"cluster_classes must index classes {list(self.classes)}, got {cluster_classes.tolist()}"
+            )
+        if not (
+            isinstance(self.fuzziness, (int, float)) and self.fuzziness > 1 and math.isfinite(self.fuzziness)
+        ):
+            raise ModelError(f"fuzziness m must be a finite number > 1, got {self.fuzziness!r}")
+        if not (isinstance(self.threshold, (int, float)) and 0 <= self.threshold <= 1):
+            raise ModelError(f"threshold must lie in [0, 1], got {self.threshold!r}")
+        for name in ("standardise_mean", "standardise_scale"):
+            value = getattr(self, name)
+            if value is not None:
+                arr = np.asarray(value, dtype=np.float64)
+                if arr.shape != (n_features,) or not np.isfinite(arr).all():
+                    raise ModelError(f"{name} must be {n_features} finite numbers, got shape {arr.shape}")
+                if name == "standardise_scale" and (arr <= 0).any():
+                    raise ModelError("standardise_scale must be positive")
+                object.__setattr__(self, name, arr)
+        object.__setattr__(self, "centres", centres)
+        object.__setattr__(self, "cluster_classes", cluster_classes)
+        object.__setattr__(self, "classes", tuple(self.classes))
+
+    @property
+    def n_features(self) -> int:
+        return int(self.centres.shape[1])
+
+    def transform(self, features: np.ndarray) -> np.ndarray:
+        """Features in the space of the centres (standardised when the model says so)."""
+        x = np.asarray(features, dtype=np.float64)
+        if x.ndim == 1:
+            x = x[None, :]
+        if x.ndim != 2 or x.shape[1] != self.n_features:
+            raise ModelError(
+                f"model {self.name!r} expects {self.n_features} features per sample, got shape {x.shape}"
+            )
+        if self.standardise_mean is not None and self.standardise_scale is not None:
+            x = (x - self.standardise_mean) / self.standardise_scale
+        return x
+
+    def membership(self, features: np.ndarray) -> np.ndarray:
+        """Membership of each sample ``(n, n_features)`` to the positive class (class 0), eq 8."""
+        x = self.transform(features)
+        per_cluster = fcm_membership(x, self.centres, self.fuzziness)
+        return class_membership(per_cluster, self.cluster_classes, len(self.classes))[:, 0]
+
+    def check_feature_spec(self, expected: dict[str, Any]) -> None:
+        """Raise ``ModelError`` naming every field where the file's spec differs from ``expected``."""
+        mismatches = [
+            f"{key}: model has {self.feature.get(key)!r}, extractor uses {value!r}"
+            for key, value in expected.items()
+            if self.feature.get(key) != value
+        ]
+        if mismatches:
+            raise ModelError(
+                f"model {self.name!r} does not match the feature extractor: " + "; ".join(mismatches)
+            )
+
+    def to_json(self) -> dict[str, Any]:
+        standardise = None
+        if self.standardise_mean is not None and self.standardise_scale is not None:
+            standardise = {"mean": self.standardise_mean.tolist(), "scale": self.standardise_scale.tolist()}
+        return {
+            "format": self.format,
+            "version": VERSION,
+            "name": self.name,
+            "feature": self.feature,
+            "fuzziness": self.fuzziness,
+            "threshold": self.threshold,
+            "classes": list(self.classes),
+            "cluster_classes": self.cluster_classes.tolist(),
+            "centres": [[float(f"{v:.10g}") for v in row] for row in self.centres],
+            "standardise": standardise,
+            "provenance": self.provenance,
+        }
+
+    @classmethod
+    def from_json(cls, data: Any, *, source: str = "model") -> ClassifierModel:
+        if not isinstance(data, dict):
+            raise ModelError(f"{source}: expected a JSON object, got {type(data).__name__}")
+        if data.get("version") != VERSION:
+            raise ModelError(
+                f"{source}: unsupported model version {data.get('version')!r}; this build reads {VERSION}"
+            )
+        required = (
+            "format",
+            "name",
+            "feature",
+            "fuzziness",
+            "threshold",
+            "classes",
+            "cluster_classes",
+            "centres",
+        )
+        missing = [key for key in required if key not in data]
+        if missing:
+            raise ModelError(f"{source}: missing fields {missing}")
+        standardise = data.get("standardise") or {}
+        if not isinstance(standardise, dict) or not isinstance(data["feature"], dict):
+            raise ModelError(f"{source}: 'feature' and 'standardise' must be JSON objects")
+        try:
+            return cls(
+                format=data["format"],
+                name=str(data["name"]),
+                feature=dict(data["feature"]),
+                fuzziness=float(data["fuzziness"]),
+                threshold=float(data["threshold"]),
+                classes=tuple(str(c) for c in data["classes"]),
+                cluster_classes=np.asarray(data["cluster_classes"]),
+                centres=np.asarray(data["centres"], dtype=np.float64),
+                standardise_mean=None if "mean" not in standardise else np.asarray(standardise["mean"]),
+                standardise_scale=None if "scale" not in standardise else np.asarray(standardise["scale"]),
+                provenance=dict(data.get("provenance") or {}),
+            )
+        except ModelError as exc:
+            raise ModelError(f"{source}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise ModelError(f"{source}: malformed model: {exc}") from None
+
+
+def load_model(path: str | Path, *, expected_format: str | None = None) -> ClassifierModel:
+    """Read a model file, checking its format."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ModelError(f"model file not found: {path}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelError(f"{path}: not a readable JSON model file ({exc})") from None
+    model = ClassifierModel.from_json(data, source=str(path))
+    if expected_format is not None and model.format != expected_format:
+        raise ModelError(f"{path}: expected a {expected_format!r} file, got {model.format!r}")
+    return model
+
+
+def save_model(model: ClassifierModel, path: str | Path) -> None:
+    """Write a model file atomically (a reader never sees a half-written file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(model.to_json(), indent=1) + "\n"
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,78 @@
+"""The result types shared by the detector, the service, the CLI and the client."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Detection", "Domain", "detection_to_dict"]
+
+
+@dataclass(frozen=True, eq=False)
+class Domain:
+    """One gated domain of a frame and its memberships.
+
+    ``box`` is ``[x0, y0, x1, y1]`` inclusive pixels; ``contour`` int32 ``(K, 2)`` ``[x, y]`` is
+    the domain's outer boundary; ``centroid_m`` the mean camera-frame point (x right, y down,
+    z forward) in metres; ``height_m``/``width_m`` the extents used by the size gate.
+    ``target``/``is_target`` are ``None`` unless the frame has colour, a target model is loaded
+    and the domain is judged human.
+    """
+
+    id: int
+    box: tuple[int, int, int, int]
+    contour: np.ndarray
+    centroid_m: tuple[float, float, float]
+    height_m: float
+    width_m: float
+    pixel_count: int
+    human: float
+    is_human: bool
+    target: float | None = None
+    is_target: bool | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """All gated domains of one frame, and the time each stage took (ms, with ``total_ms``)."""
+
+    domains: tuple[Domain, ...]
+    timings: dict[str, float]
+    frame_id: str = ""
+    shape: tuple[int, int] = (0, 0)
+    n_domains: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.domains)
+
+    @property
+    def humans(self) -> tuple[Domain, ...]:
+        return tuple(d for d in self.domains if d.is_human)
+
+
+def _domain_to_dict(domain: Domain) -> dict[str, Any]:
+    return {
+        "id": domain.id,
+        "bbox": [int(v) for v in domain.box],
+        "contour": domain.contour.astype(int).tolist(),
+        "centroid_m": [round(float(v), 4) for v in domain.centroid_m],
+        "height_m": round(float(domain.height_m), 4),
+        "width_m": round(float(domain.width_m), 4),
+        "pixel_count": int(domain.pixel_count),
+        "human": round(float(domain.human), 6),
+        "is_human": bool(domain.is_human),
+        "target": None if domain.target is None else round(float(domain.target), 6),
+        "is_target": None if domain.is_target is None else bool(domain.is_target),
+    }
+
+
+def detection_to_dict(detection: Detection) -> dict[str, Any]:
+    """The JSON form: ``{"frame_id", "domains": [...], "timings": {..., "total_ms"}}``."""
+    return {
+        "frame_id": detection.frame_id,
+        "domains": [_domain_to_dict(d) for d in detection.domains],
+        "timings": {k: round(float(v), 4) for k, v in detection.timings.items()},
+    }
