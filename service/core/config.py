@@ -34,6 +34,13 @@ class DetectorConfig:
     max_width_m: float = 1.5
     # Domains with fewer pixels are never gated in: they carry no usable contour.
     min_pixels: int = 100
+    # A domain cut by the image border (within ``border_px``) is larger than what is seen, so
+    # its minimum height (cut at the top or bottom) or width (cut at a side) is relaxed to
+    # these; None keeps the paper's gate for every domain.  (Paper Fig. 9(c), §6.3: a person
+    # at the edge of the view or close to the camera shows only head and shoulders.)
+    min_height_when_cut_m: float | None = 0.2
+    min_width_when_cut_m: float | None = 0.15
+    border_px: int = 3
     # §2.2, §5.2 upper half, dilated by a square structuring element of this side (pixels).
     dilation_px: int = 5
     # Which outline of the upper half feeds the descriptors: the closed boundary, or the
@@ -61,6 +68,15 @@ class DetectorConfig:
             (0 < self.min_height_m <= self.max_height_m, "need 0 < min_height_m <= max_height_m"),
             (0 < self.min_width_m <= self.max_width_m, "need 0 < min_width_m <= max_width_m"),
             (self.min_pixels >= 1, "min_pixels must be >= 1"),
+            (
+                self.min_height_when_cut_m is None or self.min_height_when_cut_m > 0,
+                "min_height_when_cut_m must be None or > 0",
+            ),
+            (
+                self.min_width_when_cut_m is None or self.min_width_when_cut_m > 0,
+                "min_width_when_cut_m must be None or > 0",
+            ),
+            (self.border_px >= 0, "border_px must be >= 0"),
             (self.dilation_px >= 1, "dilation_px must be >= 1"),
             (self.contour in ("open", "closed"), "contour must be 'open' or 'closed'"),
             (self.fourier_order >= 1, "fourier_order must be >= 1"),
@@ -82,7 +98,13 @@ class DetectorConfig:
     @classmethod
     def paper(cls) -> DetectorConfig:
         """The paper's method as written: closed contour, delta = 0.1 px."""
-        return cls(contour="closed", resample_points=0, resample_step_px=0.1)
+        return cls(
+            contour="closed",
+            resample_points=0,
+            resample_step_px=0.1,
+            min_height_when_cut_m=None,
+            min_width_when_cut_m=None,
+        )
 
     def with_changes(self, **changes: Any) -> DetectorConfig:
         return replace(self, **changes)

@@ -100,7 +100,7 @@ def segment_frame(
     labelling = label_domains(points, valid, config.neighbour_distance_mm)
     lap("labelling_ms")
     stats = domain_stats(labelling, height, across)
-    gated = size_gate(stats, config)
+    gated = size_gate(stats, config, frame.shape)
     lap("gating_ms")
     return Segmentation(points=points, height=height, labelling=labelling, stats=stats, gated=gated)
 

@@ -77,14 +77,29 @@ def domain_stats(labelling: Labelling, height_mm: np.ndarray, width_mm: np.ndarr
     )
 
 
-def size_gate(stats: DomainStats, config: DetectorConfig) -> np.ndarray:
-    """Indices of the domains whose size may be a person's (§2.1), in order of pixel count."""
+def size_gate(stats: DomainStats, config: DetectorConfig, image_shape: tuple[int, int]) -> np.ndarray:
+    """Indices of the domains whose size may be a person's (§2.1), in order of pixel count.
+
+    Domains cut by the image border get the relaxed minimum of ``config`` along the cut axis
+    (see ``DetectorConfig.min_height_when_cut_m``); the maxima always hold.
+    """
     height, width = stats.height_m, stats.width_m
+    rows, cols = image_shape
+    x0, y0, x1, y1 = stats.box.T
+    margin = config.border_px
+    cut_vertically = (y0 <= margin) | (y1 >= rows - 1 - margin)
+    cut_sideways = (x0 <= margin) | (x1 >= cols - 1 - margin)
+    min_height = np.full(len(height), config.min_height_m)
+    min_width = np.full(len(width), config.min_width_m)
+    if config.min_height_when_cut_m is not None:
+        min_height[cut_vertically] = min(config.min_height_when_cut_m, config.min_height_m)
+    if config.min_width_when_cut_m is not None:
+        min_width[cut_sideways] = min(config.min_width_when_cut_m, config.min_width_m)
     keep = (
         (stats.pixel_count >= config.min_pixels)
-        & (height >= config.min_height_m)
+        & (height >= min_height)
         & (height <= config.max_height_m)
-        & (width >= config.min_width_m)
+        & (width >= min_width)
         & (width <= config.max_width_m)
     )
     gated = np.flatnonzero(keep)
