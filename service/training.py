@@ -73,20 +73,24 @@ class Sample:
 class TrainingMethod:
     """How the FCM centres are learned from labelled features.
 
-    ``per_class`` caps the samples of each class (the paper: 50 + 50); ``update`` is the FCM
-    loop (``converge``: eqs 7-8 until the centres converge; ``single``: eq 7 once from the
-    initial memberships); ``balance`` weights the classes equally in eq 7; ``prototypes``
-    learns that many centres per class (FCM within each class); ``standardise`` scales every
-    feature to zero mean and unit variance first; ``threshold`` is ``"paper"`` (0.51) or
-    ``"best"`` (the cross-validated accuracy maximum on the training data).
+    ``per_class`` caps the samples of each class (the paper: 50 + 50).  With one prototype per
+    class, the two centres come from FCM with c = 2 started from the paper's initial
+    memberships: ``update`` ``converge`` runs eqs 7-8 until the centres converge, ``single``
+    applies eq 7 once; ``balance`` weights both classes equally in eq 7.  With more prototypes,
+    each class is clustered on its own by FCM with ``prototype_fuzziness`` (an m near 1: with
+    m = 1.6 the prototypes of 80-dimensional data collapse onto the class mean, measured) and
+    all centres classify together (a sample's human membership is the sum of its eq-8
+    memberships to the human centres).  ``threshold`` is ``"paper"`` (0.51) or ``"best"``
+    (the cross-validated optimum on the training data).
     """
 
     name: str
     per_class: int | None = None
     update: str = "converge"
     balance: bool = False
-    prototypes: int = 1
-    standardise: bool = False
+    human_prototypes: int = 1
+    non_human_prototypes: int = 1
+    prototype_fuzziness: float = 1.1
     threshold: str = "paper"
 
     @classmethod
@@ -94,7 +98,7 @@ class TrainingMethod:
         return cls(name="paper", per_class=50, update="converge")
 
 
-PAPER_THRESHOLD = 0.51
+PAPER_THRESHOLD = DetectorConfig().human_threshold  # 0.51, §6.2
 
 
 # --------------------------------------------------------------------------------------------
@@ -182,11 +186,13 @@ def depth_domain_samples(root: Path, config: DetectorConfig, *, progress: Progre
 # --------------------------------------------------------------------------------------------
 
 
-def _class_centres(X: np.ndarray, k: int, m: float, rng: np.random.Generator) -> np.ndarray:
-    if k == 1 or len(X) < 2 * k:
+def _prototypes(X: np.ndarray, k: int, m: float, rng: np.random.Generator) -> np.ndarray:
+    """``k`` FCM centres of one class's samples (the class mean when ``k`` is 1)."""
+    if k == 1:
         return X.mean(axis=0, keepdims=True)
-    fcm = FuzzyCMeans(k, m=m, random_state=rng).fit(X)
-    return fcm.cluster_centers_
+    if len(X) < k:
+        raise ValueError(f"cannot learn {k} prototypes from {len(X)} samples")
+    return FuzzyCMeans(k, m=m, tol=1e-5, max_iter=1000, random_state=rng).fit(X).cluster_centers_
 
 
 def fit_shape_model(
@@ -205,31 +211,32 @@ def fit_shape_model(
     rng = np.random.default_rng(seed)
     X = np.asarray(X, dtype=np.float64)
     y = np.asarray(y, dtype=bool)
-    if method.per_class is not None:
-        keep = np.concatenate(
-            [rng.permutation(np.flatnonzero(y == label))[: method.per_class] for label in (True, False)]
-        )
-        X, y = X[np.sort(keep)], y[np.sort(keep)]
     if y.all() or not y.any():
         raise ValueError("training needs both human and non-human samples")
-    mean = scale = None
-    if method.standardise:
-        mean, scale = X.mean(axis=0), X.std(axis=0) + 1e-12
-        X = (X - mean) / scale
+    if method.per_class is not None:
+        keep = np.sort(
+            np.concatenate(
+                [rng.permutation(np.flatnonzero(y == label))[: method.per_class] for label in (True, False)]
+            )
+        )
+        X, y = X[keep], y[keep]
     labels = np.where(y, 0, 1)
     m = config.shape_fuzziness
-    if method.prototypes > 1:
-        per_class = [_class_centres(X[labels == c], method.prototypes, m, rng) for c in (0, 1)]
-        centres = np.vstack(per_class)
-        cluster_classes = np.repeat([0, 1], [len(c) for c in per_class])
-    else:
+    if method.human_prototypes == method.non_human_prototypes == 1:
         weights = None
         if method.balance:
             counts = np.bincount(labels, minlength=2).astype(np.float64)
             weights = (len(labels) / (2 * counts))[labels]
-        fcm = FuzzyCMeans(2, m=m, update=method.update, random_state=rng)  # type: ignore[arg-type]
+        fcm = FuzzyCMeans(2, m=m, max_iter=1000, update=method.update, random_state=rng)  # type: ignore[arg-type]
         fcm.fit(X, labels, sample_weight=weights)
         centres, cluster_classes = fcm.cluster_centers_, np.array([0, 1])
+    else:
+        per_class = [
+            _prototypes(X[labels == c], k, method.prototype_fuzziness, rng)
+            for c, k in ((0, method.human_prototypes), (1, method.non_human_prototypes))
+        ]
+        centres = np.vstack(per_class)
+        cluster_classes = np.repeat([0, 1], [len(c) for c in per_class])
     return ClassifierModel(
         format=SHAPE_FORMAT,
         name=name,
@@ -239,8 +246,6 @@ def fit_shape_model(
         classes=("human", "non-human"),
         cluster_classes=cluster_classes,
         centres=centres,
-        standardise_mean=mean,
-        standardise_scale=scale,
         provenance=provenance or {},
     )
 
@@ -335,7 +340,7 @@ def cross_validate(
 # the command
 # --------------------------------------------------------------------------------------------
 
-DEFAULT_METHOD = TrainingMethod(name="default", update="single", balance=True, threshold="best")
+DEFAULT_METHOD = TrainingMethod(name="default", human_prototypes=20, non_human_prototypes=60)
 HEAD_AND_SHOULDER_CROPS = (0.35, 0.5)
 
 

@@ -41,17 +41,25 @@ class DetectorConfig:
     min_height_when_cut_m: float | None = 0.2
     min_width_when_cut_m: float | None = 0.15
     border_px: int = 3
+    # Before the outline is taken, the domain is resized so that its upper half spans this many
+    # pixel rows (0: keep the camera's pixels, as the paper does).  The dilation and the pixel
+    # staircase then act alike on near and far, small and large domains.
+    normalised_rows: int = 64
     # §2.2, §5.2 upper half, dilated by a square structuring element of this side (pixels).
     dilation_px: int = 5
     # Which outline of the upper half feeds the descriptors: the closed boundary, or the
     # open outline from one end of the cut, over the top, to the other end.
-    contour: ContourKind = "open"
+    contour: ContourKind = "closed"
     # §2.2 P-type Fourier descriptors: order N (4N real features) and the resampling.  The
     # paper resamples with segment length delta = 0.1 px; ``resample_points`` > 0 uses a fixed
     # number of equal segments instead.
     fourier_order: int = 20
     resample_step_px: float = 0.1
-    resample_points: int = 0
+    resample_points: int = 256
+    # Each c(k) is divided by |k| ** order_weight_power (0: the paper's plain coefficients).
+    # With power 1 the features are, up to a constant, the Fourier coefficients of the curve's
+    # position instead of its tangent, so the coarse shape outweighs pixel-level wiggles.
+    order_weight_power: float = 1.0
     # §3, §5.1 shape classifier fuzziness and §6.2 decision threshold.
     shape_fuzziness: float = 1.6
     human_threshold: float = 0.51
@@ -78,6 +86,7 @@ class DetectorConfig:
             ),
             (self.border_px >= 0, "border_px must be >= 0"),
             (self.dilation_px >= 1, "dilation_px must be >= 1"),
+            (self.normalised_rows == 0 or self.normalised_rows >= 16, "normalised_rows must be 0 or >= 16"),
             (self.contour in ("open", "closed"), "contour must be 'open' or 'closed'"),
             (self.fourier_order >= 1, "fourier_order must be >= 1"),
             (self.resample_step_px > 0, "resample_step_px must be > 0"),
@@ -85,6 +94,7 @@ class DetectorConfig:
                 self.resample_points == 0 or self.resample_points > 2 * self.fourier_order,
                 "resample_points must be 0 (use resample_step_px) or more than 2 * fourier_order",
             ),
+            (self.order_weight_power >= 0, "order_weight_power must be >= 0"),
             (self.shape_fuzziness > 1, "shape_fuzziness (m) must be > 1"),
             (self.colour_fuzziness > 1, "colour_fuzziness (m) must be > 1"),
             (self.target_fuzziness > 1, "target_fuzziness (m) must be > 1"),
@@ -100,8 +110,10 @@ class DetectorConfig:
         """The paper's method as written: closed contour, delta = 0.1 px."""
         return cls(
             contour="closed",
+            normalised_rows=0,
             resample_points=0,
             resample_step_px=0.1,
+            order_weight_power=0.0,
             min_height_when_cut_m=None,
             min_width_when_cut_m=None,
         )

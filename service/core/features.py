@@ -6,24 +6,53 @@ the descriptors a model was trained on are the ones it is applied to.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from .config import DetectorConfig
-from .contour import shape_outline, upper_half
+from .contour import ContourError, shape_outline, upper_half
 from .fourier import p_type_descriptors
 
 __all__ = ["domain_shape_features", "outline_features", "silhouette_shape_features"]
 
 
 def outline_features(outline: np.ndarray, config: DetectorConfig) -> np.ndarray:
-    """P-type descriptors of an outline made by ``contour.shape_outline`` under ``config``."""
-    return p_type_descriptors(
+    """P-type descriptors of an outline made by ``contour.shape_outline`` under ``config``,
+    each ``c(k)`` divided by ``|k| ** config.order_weight_power``."""
+    features = p_type_descriptors(
         outline,
         closed=config.contour == "closed",
         order=config.fourier_order,
         step=config.resample_step_px,
         n_segments=config.resample_points,
     )
+    if config.order_weight_power:
+        order = config.fourier_order
+        k = np.abs(np.concatenate([np.arange(-order, 0), np.arange(1, order + 1)]))
+        features = features / np.tile(k.astype(np.float64) ** config.order_weight_power, 2)
+    return features
+
+
+def normalise_scale(
+    domain_mask: np.ndarray, upper: np.ndarray, rows: int
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Resize a domain and its upper half so that the upper half spans ``rows`` pixel rows.
+
+    Returns the two resized masks and the scale factor applied.  Area interpolation followed by
+    a 0.5 threshold keeps thin parts when shrinking.
+    """
+    spanned = np.flatnonzero(upper.any(axis=1))
+    scale = rows / float(spanned[-1] - spanned[0] + 1)
+    size = (
+        max(round(domain_mask.shape[1] * scale), 1),
+        max(round(domain_mask.shape[0] * scale), 1),
+    )
+    interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+
+    def resize(mask: np.ndarray) -> np.ndarray:
+        return cv2.resize(mask.astype(np.float32), size, interpolation=interpolation) >= 0.5
+
+    return resize(domain_mask), resize(upper), scale
 
 
 def domain_shape_features(
@@ -33,10 +62,16 @@ def domain_shape_features(
     height_max: float,
     config: DetectorConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Descriptors ``(4N,)`` and outline ``(K, 2)`` of a domain given its per-pixel heights."""
+    """Descriptors ``(4N,)`` and outline ``(K, 2)`` (pixels of the mask) of a domain given its
+    per-pixel heights."""
     upper = upper_half(domain_mask, height_mm, height_min, height_max)
+    if not upper.any():
+        raise ContourError("upper half is empty: no contour")
+    scale = 1.0
+    if config.normalised_rows:
+        domain_mask, upper, scale = normalise_scale(domain_mask, upper, config.normalised_rows)
     outline = shape_outline(domain_mask, upper, dilation_px=config.dilation_px, kind=config.contour)
-    return outline_features(outline, config), outline
+    return outline_features(outline, config), outline / scale
 
 
 def silhouette_shape_features(mask: np.ndarray, config: DetectorConfig) -> tuple[np.ndarray, np.ndarray]:

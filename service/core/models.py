@@ -12,7 +12,6 @@ A model file holds what classification needs and where it came from::
       "classes": ["human", "non-human"],         # class 0 is the positive class
       "cluster_classes": [0, 1],                 # class of each centre (several per class allowed)
       "centres": [[...], [...]],
-      "standardise": null | {"mean": [...], "scale": [...]},
       "provenance": {"data": ..., "counts": ..., "command": ..., "seed": ..., "date": ...}
     }
 
@@ -65,7 +64,9 @@ def shape_feature_spec(config: DetectorConfig) -> dict[str, Any]:
         "contour": config.contour,
         "resample_step_px": config.resample_step_px,
         "resample_points": config.resample_points,
+        "order_weight_power": config.order_weight_power,
         "dilation_px": config.dilation_px,
+        "normalised_rows": config.normalised_rows,
         "upper_half": "above metric mid-height",
     }
 
@@ -96,8 +97,6 @@ class ClassifierModel:
     classes: tuple[str, ...]
     cluster_classes: np.ndarray
     centres: np.ndarray
-    standardise_mean: np.ndarray | None = None
-    standardise_scale: np.ndarray | None = None
     provenance: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -129,15 +128,6 @@ class ClassifierModel:
             raise ModelError(f"fuzziness m must be a finite number > 1, got {self.fuzziness!r}")
         if not (isinstance(self.threshold, (int, float)) and 0 <= self.threshold <= 1):
             raise ModelError(f"threshold must lie in [0, 1], got {self.threshold!r}")
-        for name in ("standardise_mean", "standardise_scale"):
-            value = getattr(self, name)
-            if value is not None:
-                arr = np.asarray(value, dtype=np.float64)
-                if arr.shape != (n_features,) or not np.isfinite(arr).all():
-                    raise ModelError(f"{name} must be {n_features} finite numbers, got shape {arr.shape}")
-                if name == "standardise_scale" and (arr <= 0).any():
-                    raise ModelError("standardise_scale must be positive")
-                object.__setattr__(self, name, arr)
         object.__setattr__(self, "centres", centres)
         object.__setattr__(self, "cluster_classes", cluster_classes)
         object.__setattr__(self, "classes", tuple(self.classes))
@@ -146,8 +136,8 @@ class ClassifierModel:
     def n_features(self) -> int:
         return int(self.centres.shape[1])
 
-    def transform(self, features: np.ndarray) -> np.ndarray:
-        """Features in the space of the centres (standardised when the model says so)."""
+    def membership(self, features: np.ndarray) -> np.ndarray:
+        """Membership of each sample ``(n, n_features)`` to the positive class (class 0), eq 8."""
         x = np.asarray(features, dtype=np.float64)
         if x.ndim == 1:
             x = x[None, :]
@@ -155,13 +145,6 @@ class ClassifierModel:
             raise ModelError(
                 f"model {self.name!r} expects {self.n_features} features per sample, got shape {x.shape}"
             )
-        if self.standardise_mean is not None and self.standardise_scale is not None:
-            x = (x - self.standardise_mean) / self.standardise_scale
-        return x
-
-    def membership(self, features: np.ndarray) -> np.ndarray:
-        """Membership of each sample ``(n, n_features)`` to the positive class (class 0), eq 8."""
-        x = self.transform(features)
         per_cluster = fcm_membership(x, self.centres, self.fuzziness)
         return class_membership(per_cluster, self.cluster_classes, len(self.classes))[:, 0]
 
@@ -178,9 +161,6 @@ class ClassifierModel:
             )
 
     def to_json(self) -> dict[str, Any]:
-        standardise = None
-        if self.standardise_mean is not None and self.standardise_scale is not None:
-            standardise = {"mean": self.standardise_mean.tolist(), "scale": self.standardise_scale.tolist()}
         return {
             "format": self.format,
             "version": VERSION,
@@ -191,7 +171,6 @@ class ClassifierModel:
             "classes": list(self.classes),
             "cluster_classes": self.cluster_classes.tolist(),
             "centres": [[float(f"{v:.10g}") for v in row] for row in self.centres],
-            "standardise": standardise,
             "provenance": self.provenance,
         }
 
@@ -216,9 +195,8 @@ class ClassifierModel:
         missing = [key for key in required if key not in data]
         if missing:
             raise ModelError(f"{source}: missing fields {missing}")
-        standardise = data.get("standardise") or {}
-        if not isinstance(standardise, dict) or not isinstance(data["feature"], dict):
-            raise ModelError(f"{source}: 'feature' and 'standardise' must be JSON objects")
+        if not isinstance(data["feature"], dict):
+            raise ModelError(f"{source}: 'feature' must be a JSON object")
         try:
             return cls(
                 format=data["format"],
@@ -229,8 +207,6 @@ class ClassifierModel:
                 classes=tuple(str(c) for c in data["classes"]),
                 cluster_classes=np.asarray(data["cluster_classes"]),
                 centres=np.asarray(data["centres"], dtype=np.float64),
-                standardise_mean=None if "mean" not in standardise else np.asarray(standardise["mean"]),
-                standardise_scale=None if "scale" not in standardise else np.asarray(standardise["scale"]),
                 provenance=dict(data.get("provenance") or {}),
             )
         except ModelError as exc:
