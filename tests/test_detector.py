@@ -88,8 +88,9 @@ def test_result_fields_and_json(detector: Detector, person_frame: Frame) -> None
         assert domain["is_human"] == (domain["human"] >= detector.human_threshold)
 
 
-def test_floor_removal_drops_the_floor() -> None:
-    # A synthetic floor 0.74 m below a level camera, and a 1.7 m x 0.5 m box standing on it.
+def box_on_floor() -> tuple[np.ndarray, np.ndarray, Intrinsics]:
+    """Depth of a floor 0.74 m below a level camera and of a 1.7 m x 0.5 m box standing on it
+    2.5 m away, and the box's pixel mask."""
     height, width = 240, 320
     intrinsics = Intrinsics(250.0, 250.0, 160.0, 120.0)
     v, u = np.mgrid[:height, :width].astype(np.float64)
@@ -99,7 +100,12 @@ def test_floor_removal_drops_the_floor() -> None:
     depth = np.where((floor_z > 0) & (floor_z < 6000), floor_z, 0.0)
     ray_x = (u - intrinsics.cx) / intrinsics.fx
     box = (np.abs(ray_x * 2500) < 250) & (ray_y * 2500 > -960) & (ray_y * 2500 < 740)
-    depth = np.where(box & ((depth == 0) | (depth > 2500)), 2500.0, depth).astype(np.uint16)
+    box &= (depth == 0) | (depth > 2500)
+    return np.where(box, 2500.0, depth).astype(np.uint16), box, intrinsics
+
+
+def test_floor_removal_drops_the_floor() -> None:
+    depth, _, intrinsics = box_on_floor()
     config = DetectorConfig()
     shape = load_model(shape_model_path(default_models_dir(), "default"))
     detector = Detector(shape, config=config)
@@ -113,6 +119,42 @@ def test_floor_removal_drops_the_floor() -> None:
     # Without the floor the box and the floor form one domain far wider than a person.
     without = detector.detect(Frame(depth=depth, intrinsics=intrinsics))
     assert all(abs(d.height_m - 1.7) > 0.05 for d in without.domains)
+
+
+def test_target_membership_only_for_humans_with_colour() -> None:
+    from service.core.colour import fuzzy_colour_histogram
+    from service.core.models import TARGET_FORMAT, colour_feature_spec
+
+    depth, box, intrinsics = box_on_floor()
+    color = np.zeros((*depth.shape, 3), np.uint8)
+    color[box] = (200, 30, 30)  # a red box
+    red = fuzzy_colour_histogram(np.array([[200, 30, 30]], np.uint8))
+    blue = fuzzy_colour_histogram(np.array([[30, 30, 200]], np.uint8))
+    config = DetectorConfig()
+    target = ClassifierModel(
+        format=TARGET_FORMAT,
+        name="red",
+        feature=colour_feature_spec(config),
+        fuzziness=2.0,
+        threshold=0.65,
+        classes=("target", "other"),
+        cluster_classes=np.array([0, 1]),
+        centres=np.vstack([red, blue]),
+    )
+    shape = load_model(shape_model_path(default_models_dir(), "default"))
+    floor = FloorPlane.from_sensor_pose(0.74)
+    everyone_human = Detector(replace(shape, threshold=0.0), target, config=config)
+    (domain,) = everyone_human.detect(
+        Frame(depth=depth, intrinsics=intrinsics, color=color, floor=floor)
+    ).domains
+    assert domain.is_human and domain.target is not None and domain.target > 0.9 and domain.is_target
+    (no_colour,) = everyone_human.detect(Frame(depth=depth, intrinsics=intrinsics, floor=floor)).domains
+    assert no_colour.target is None and no_colour.is_target is None
+    nobody_human = Detector(replace(shape, threshold=1.0), target, config=config)
+    (domain,) = nobody_human.detect(
+        Frame(depth=depth, intrinsics=intrinsics, color=color, floor=floor)
+    ).domains
+    assert not domain.is_human and domain.target is None and domain.is_target is None
 
 
 def test_sensor_pose_and_plane_agree() -> None:
