@@ -113,3 +113,21 @@ def test_edges_need_strictly_less_than_the_distance() -> None:
     points = backproject(depth, intrinsics)
     assert label_domains(points, points.valid, 50.0).n_domains == 2
     assert label_domains(points, points.valid, 50.5).n_domains == 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_fast_reductions_equal_reduce(seed: int) -> None:
+    # reduce_min_max and domain_sums (the detector's fast paths) give reduce's values bit for bit.
+    rng = np.random.default_rng(seed)
+    depth = (1500 + 40 * rng.standard_normal((30, 40)).cumsum(axis=1)).clip(0, 8000).astype(np.uint16)
+    depth[rng.random(depth.shape) < 0.15] = 0
+    points = backproject(depth, Intrinsics(300.0, 300.0, 20.3, 15.1))
+    labelling = label_domains(points, points.valid, 50.0)
+    low, high = labelling.reduce_min_max(points.x)
+    np.testing.assert_array_equal(low, labelling.reduce(points.x, "min"))
+    np.testing.assert_array_equal(high, labelling.reduce(points.x, "max"))
+    chosen = rng.permutation(labelling.n_domains)[: max(labelling.n_domains // 3, 1)]
+    sums = labelling.domain_sums((points.x, points.z), chosen)
+    np.testing.assert_array_equal(sums[:, 0], labelling.reduce(points.x, "sum")[chosen])
+    np.testing.assert_array_equal(sums[:, 1], labelling.reduce(points.z, "sum")[chosen])
+    assert labelling.domain_sums((points.x,), np.zeros(0, dtype=int)).shape == (0, 1)

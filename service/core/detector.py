@@ -189,14 +189,13 @@ class Detector:
         lap("colour_ms")
 
         target_threshold = self.target_model.threshold if self.target_model is not None else 1.0
-        centroids = np.stack(
-            [seg.labelling.reduce(a, "sum") for a in (seg.points.x, seg.points.y, seg.points.z)], 1
-        )
+        # Sums over the gated domains' runs only (bit for bit those of Labelling.reduce).
+        centroids = seg.labelling.domain_sums((seg.points.x, seg.points.y, seg.points.z), seg.gated)
         domains = []
         for i, index in enumerate(indices):
             x0, y0, x1, y1 = boxes[i]
             count = int(seg.stats.pixel_count[index])
-            cx, cy, cz = (centroids[index] / count / 1000.0).tolist()
+            cx, cy, cz = (centroids[i] / count / 1000.0).tolist()
             membership_target = target[i]
             domains.append(
                 Domain(

@@ -67,13 +67,15 @@ def domain_stats(labelling: Labelling, height_mm: np.ndarray, width_mm: np.ndarr
         ],
         axis=1,
     )
+    height_min, height_max = labelling.reduce_min_max(height_mm)
+    width_min, width_max = labelling.reduce_min_max(width_mm)
     return DomainStats(
         pixel_count=np.bincount(domain, run_lengths, minlength=n_domains).astype(np.int64),
         box=box,
-        height_min=labelling.reduce(height_mm, "min"),
-        height_max=labelling.reduce(height_mm, "max"),
-        width_min=labelling.reduce(width_mm, "min"),
-        width_max=labelling.reduce(width_mm, "max"),
+        height_min=height_min,
+        height_max=height_max,
+        width_min=width_min,
+        width_max=width_max,
     )
 
 

@@ -16,6 +16,7 @@ contiguous pixels of each run), never pixel by pixel in Python.  The brute-force
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,12 +60,28 @@ class Labelling:
         runs = self.run_of_pixel[y0 : y1 + 1, x0 : x1 + 1]
         return (runs >= 0) & (self.domain_of_run[np.maximum(runs, 0)] == domain)
 
+    def _run_lengths(self) -> np.ndarray:
+        return np.diff(self.run_starts, append=len(self.pixels))
+
+    def _per_run(self, values: np.ndarray) -> np.ndarray:
+        """The pixels of a ``(H, W)`` array in run order (one gather, ``np.take`` is the fast one)."""
+        return np.take(values.reshape(-1), self.pixels)
+
     def reduce(self, values: np.ndarray, how: str) -> np.ndarray:
         """Per-domain ``"sum"``, ``"min"`` or ``"max"`` of a ``(H, W)`` array over its pixels."""
-        flat = values.reshape(-1)[self.pixels]
+        flat = self._per_run(values)
         if how == "sum":
             per_run = np.add.reduceat(flat.astype(np.float64), self.run_starts)
             return np.bincount(self.domain_of_run, per_run, minlength=self.n_domains)
+        return self._extreme(flat, how)
+
+    def reduce_min_max(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``reduce(values, "min")`` and ``reduce(values, "max")`` with one gather."""
+        flat = self._per_run(values)
+        return self._extreme(flat, "min"), self._extreme(flat, "max")
+
+    def _extreme(self, flat: np.ndarray, how: str) -> np.ndarray:
+        # reduceat costs ~20 ns per run: on noisy frames (30k runs) this, not the pixels, dominates.
         ufunc = {"min": np.minimum, "max": np.maximum}[how]
         per_run = ufunc.reduceat(flat, self.run_starts)
         fill = np.inf if how == "min" else -np.inf
@@ -72,9 +89,35 @@ class Labelling:
         ufunc.at(out, self.domain_of_run, per_run)
         return out.astype(np.float64)
 
+    def domain_sums(self, arrays: Sequence[np.ndarray], domains: np.ndarray) -> np.ndarray:
+        """``reduce(a, "sum")[domains]`` for every ``(H, W)`` array ``a``, as float64
+        ``(len(domains), len(arrays))``, touching only those domains' runs.
+
+        The per-run sums and their accumulation order are those of ``reduce``, so the result is
+        identical bit for bit; the cost follows the selected domains' pixels, not the frame's.
+        """
+        domains = np.asarray(domains, dtype=np.intp)
+        position = np.full(self.n_domains, -1, dtype=np.intp)
+        position[domains] = np.arange(len(domains))
+        runs = np.flatnonzero(position[self.domain_of_run] >= 0)
+        out = np.zeros((len(domains), len(arrays)))
+        if len(runs) == 0:
+            return out
+        lengths = self._run_lengths()[runs]
+        starts = np.zeros(len(runs), dtype=np.intp)
+        np.cumsum(lengths[:-1], out=starts[1:])
+        # The raster indices of the selected runs' pixels, run after run.
+        selected = self.pixels[
+            np.repeat(self.run_starts[runs] - starts, lengths) + np.arange(int(lengths.sum()))
+        ]
+        owner = position[self.domain_of_run[runs]]
+        for column, values in enumerate(arrays):
+            flat = np.take(values.reshape(-1), selected).astype(np.float64)
+            out[:, column] = np.bincount(owner, np.add.reduceat(flat, starts), minlength=len(domains))
+        return out
+
     def pixel_counts(self) -> np.ndarray:
-        run_lengths = np.diff(self.run_starts, append=len(self.pixels))
-        return np.bincount(self.domain_of_run, run_lengths, minlength=self.n_domains).astype(np.int64)
+        return np.bincount(self.domain_of_run, self._run_lengths(), minlength=self.n_domains).astype(np.int64)
 
 
 def neighbour_edges(
@@ -86,13 +129,17 @@ def neighbour_edges(
     x, y, z = points.x, points.y, points.z
 
     def close(a: tuple[slice, slice], b: tuple[slice, slice]) -> np.ndarray:
-        dx = x[a] - x[b]
-        dy = y[a] - y[b]
-        dz = z[a] - z[b]
-        dist2 = dx * dx
-        dist2 += dy * dy
-        dist2 += dz * dz
-        return (dist2 < limit) & valid[a] & valid[b]
+        # dx^2 + dy^2 + dz^2 in float32, in this order, into two reused buffers.
+        d = np.subtract(x[a], x[b])
+        dist2 = np.multiply(d, d)
+        for c in (y, z):
+            np.subtract(c[a], c[b], out=d)
+            np.multiply(d, d, out=d)
+            dist2 += d
+        edge = np.less(dist2, limit)
+        edge &= valid[a]
+        edge &= valid[b]
+        return edge
 
     everything = slice(None)
     horizontal = close((everything, slice(1, None)), (everything, slice(None, -1)))
@@ -105,14 +152,21 @@ def label_domains(points: PointGrid, valid: np.ndarray, max_distance_mm: float =
     height, width = valid.shape
     horizontal, vertical = neighbour_edges(points, valid, max_distance_mm)
 
-    # 1. Runs: a valid pixel starts a run unless a horizontal edge joins it to its left neighbour.
+    # 1. Runs: a valid pixel starts a run unless a horizontal edge joins it to its left
+    #    neighbour, and ends one unless a horizontal edge joins it to its right neighbour.
     starts = valid.copy()
     starts[:, 1:] &= ~horizontal
-    run_of_pixel = np.cumsum(starts.reshape(-1), dtype=np.int32).reshape(height, width) - 1
-    run_of_pixel[~valid] = -1
-    n_runs = int(run_of_pixel.max()) + 1 if valid.any() else 0
+    ends = valid.copy()
+    ends[:, :-1] &= ~horizontal
+    run_of_pixel = np.cumsum(starts.reshape(-1), dtype=np.int32).reshape(height, width)
+    n_runs = int(run_of_pixel[-1, -1])
+    run_of_pixel *= valid  # invalid pixels: 0 - 1 = -1
+    run_of_pixel -= 1
     pixels = np.flatnonzero(valid)
-    run_starts = np.flatnonzero(starts.reshape(-1)[pixels])
+    # A run is contiguous in raster order, so its length is end - start + 1.
+    run_lengths = np.flatnonzero(ends) - np.flatnonzero(starts) + 1
+    run_starts = np.zeros(n_runs, dtype=np.intp)
+    np.cumsum(run_lengths[:-1], out=run_starts[1:])
 
     # 2. Vertical edges between runs; skip one that continues a stretch joining the same two runs.
     keep = vertical.copy()
