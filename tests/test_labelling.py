@@ -87,15 +87,17 @@ def test_labelling_matches_brute_force_on_noisy_surfaces(seed: int) -> None:
     labels = labelling.labels()
     assert same_partition(labels, brute_force_labels(depth, intrinsics, 50.0))
     # Per-domain reductions agree with pixel-wise ones.
-    counts = labelling.pixel_counts()
+    runs = labelling.runs
+    counts = runs.pixel_counts()
+    z_min, _ = runs.min_max(points.z)
+    _, x_max = runs.min_max(points.x)
+    y_sum = runs.sum(points.y)
     for domain in range(labelling.n_domains):
         inside = labels == domain
         assert counts[domain] == inside.sum()
-        assert labelling.reduce(points.z, "min")[domain] == points.z[inside].min()
-        assert labelling.reduce(points.x, "max")[domain] == points.x[inside].max()
-        assert labelling.reduce(points.y, "sum")[domain] == pytest.approx(
-            points.y[inside].sum(dtype=np.float64)
-        )
+        assert z_min[domain] == points.z[inside].min()
+        assert x_max[domain] == points.x[inside].max()
+        assert y_sum[domain] == pytest.approx(points.y[inside].sum(dtype=np.float64))
 
 
 def test_no_valid_pixel_gives_no_domain() -> None:
@@ -116,18 +118,20 @@ def test_edges_need_strictly_less_than_the_distance() -> None:
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_fast_reductions_equal_reduce(seed: int) -> None:
-    # reduce_min_max and domain_sums (the detector's fast paths) give reduce's values bit for bit.
+def test_reductions_over_a_subset_of_domains(seed: int) -> None:
+    # Runs.subset (what the gate and the centroids use) reduces exactly the chosen domains.
     rng = np.random.default_rng(seed)
     depth = (1500 + 40 * rng.standard_normal((30, 40)).cumsum(axis=1)).clip(0, 8000).astype(np.uint16)
     depth[rng.random(depth.shape) < 0.15] = 0
     points = backproject(depth, Intrinsics(300.0, 300.0, 20.3, 15.1))
     labelling = label_domains(points, points.valid, 50.0)
-    low, high = labelling.reduce_min_max(points.x)
-    np.testing.assert_array_equal(low, labelling.reduce(points.x, "min"))
-    np.testing.assert_array_equal(high, labelling.reduce(points.x, "max"))
     chosen = rng.permutation(labelling.n_domains)[: max(labelling.n_domains // 3, 1)]
-    sums = labelling.domain_sums((points.x, points.z), chosen)
-    np.testing.assert_array_equal(sums[:, 0], labelling.reduce(points.x, "sum")[chosen])
-    np.testing.assert_array_equal(sums[:, 1], labelling.reduce(points.z, "sum")[chosen])
-    assert labelling.domain_sums((points.x,), np.zeros(0, dtype=int)).shape == (0, 1)
+    subset = labelling.runs.subset(chosen)
+    low, high = subset.min_max(points.x)
+    all_low, all_high = labelling.runs.min_max(points.x)
+    np.testing.assert_array_equal(low, all_low[chosen])
+    np.testing.assert_array_equal(high, all_high[chosen])
+    np.testing.assert_allclose(subset.sum(points.z), labelling.runs.sum(points.z)[chosen], rtol=1e-12)
+    np.testing.assert_array_equal(subset.pixel_counts(), labelling.runs.pixel_counts()[chosen])
+    empty = labelling.runs.subset(np.zeros(0, dtype=int))
+    assert empty.sum(points.x).shape == (0,) and empty.min_max(points.x)[0].shape == (0,)

@@ -40,7 +40,8 @@ __all__ = ["Detector", "Segmentation", "segment_frame"]
 @dataclass(frozen=True, eq=False)
 class Segmentation:
     """A frame cut into domains (§2.1): the points, the up-axis heights, the labelling, the
-    per-domain measurements and the indices of the domains that pass the size gate."""
+    measurements of the candidate domains and the indices (into ``stats``) of those that pass
+    the size gate.  The methods take such an index."""
 
     points: PointGrid
     height: np.ndarray
@@ -54,7 +55,7 @@ class Segmentation:
 
     def domain_mask(self, index: int) -> np.ndarray:
         """Boolean mask of domain ``index`` inside its box."""
-        return self.labelling.domain_mask(index, self.box(index))
+        return self.labelling.domain_mask(int(self.stats.domain[index]), self.box(index))
 
     def shape_features(
         self, index: int, mask: np.ndarray, config: DetectorConfig
@@ -99,7 +100,7 @@ def segment_frame(
     lap("floor_ms")
     labelling = label_domains(points, valid, config.neighbour_distance_mm)
     lap("labelling_ms")
-    stats = domain_stats(labelling, height, across)
+    stats = domain_stats(labelling, height, across, min_pixels=config.min_pixels)
     gated = size_gate(stats, config, frame.shape)
     lap("gating_ms")
     return Segmentation(points=points, height=height, labelling=labelling, stats=stats, gated=gated)
@@ -189,8 +190,8 @@ class Detector:
         lap("colour_ms")
 
         target_threshold = self.target_model.threshold if self.target_model is not None else 1.0
-        # Sums over the gated domains' runs only (bit for bit those of Labelling.reduce).
-        centroids = seg.labelling.domain_sums((seg.points.x, seg.points.y, seg.points.z), seg.gated)
+        gated_runs = seg.labelling.runs.subset(seg.stats.domain[seg.gated])
+        centroids = np.stack([gated_runs.sum(a) for a in (seg.points.x, seg.points.y, seg.points.z)], axis=1)
         domains = []
         for i, index in enumerate(indices):
             x0, y0, x1, y1 = boxes[i]

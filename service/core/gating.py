@@ -20,12 +20,14 @@ __all__ = ["DomainStats", "domain_stats", "size_gate"]
 
 @dataclass(frozen=True, eq=False)
 class DomainStats:
-    """Per-domain measurements, each array of length ``n_domains``.
+    """Measurements of the candidate domains (those with at least ``min_pixels`` pixels).
 
-    ``box`` is int ``(n, 4)`` ``[x0, y0, x1, y1]`` inclusive pixel bounds; heights and widths
-    are the min/max coordinates along the up and across axes in mm.
+    ``domain`` holds their labels; every other array is parallel to it.  ``box`` is int
+    ``(n, 4)`` ``[x0, y0, x1, y1]`` inclusive pixel bounds; heights and widths are the min/max
+    coordinates along the up and across axes in mm.
     """
 
+    domain: np.ndarray
     pixel_count: np.ndarray
     box: np.ndarray
     height_min: np.ndarray
@@ -42,19 +44,22 @@ class DomainStats:
         return (self.width_max - self.width_min) / 1000.0
 
 
-def domain_stats(labelling: Labelling, height_mm: np.ndarray, width_mm: np.ndarray) -> DomainStats:
-    """Pixel counts, pixel boxes and metric extents of every domain, reduced run by run."""
-    n_domains = labelling.n_domains
+def domain_stats(
+    labelling: Labelling, height_mm: np.ndarray, width_mm: np.ndarray, *, min_pixels: int = 1
+) -> DomainStats:
+    """Pixel counts, pixel boxes and metric extents of the domains with ``min_pixels`` or more
+    pixels, reduced run by run (a noisy frame has thousands of tiny domains: they cost nothing)."""
+    counts = labelling.runs.pixel_counts()
+    candidates = np.flatnonzero(counts >= min_pixels)
+    runs = labelling.runs.subset(candidates)
     image_width = labelling.shape[1]
-    run_lengths = np.diff(labelling.run_starts, append=len(labelling.pixels))
-    first = labelling.pixels[labelling.run_starts]
-    last = labelling.pixels[labelling.run_starts + run_lengths - 1]
+    first = runs.pixels[runs.starts]
+    last = runs.pixels[runs.starts + runs.lengths - 1]
     row, col_first, col_last = first // image_width, first % image_width, last % image_width
-    domain = labelling.domain_of_run
 
     def per_domain(ufunc: np.ufunc, values: np.ndarray, fill: int) -> np.ndarray:
-        out = np.full(n_domains, fill, dtype=values.dtype)
-        ufunc.at(out, domain, values)
+        out = np.full(len(candidates), fill, dtype=values.dtype)
+        ufunc.at(out, runs.domain, values)
         return out
 
     big = np.iinfo(np.int64).max
@@ -67,10 +72,11 @@ def domain_stats(labelling: Labelling, height_mm: np.ndarray, width_mm: np.ndarr
         ],
         axis=1,
     )
-    height_min, height_max = labelling.reduce_min_max(height_mm)
-    width_min, width_max = labelling.reduce_min_max(width_mm)
+    height_min, height_max = runs.min_max(height_mm)
+    width_min, width_max = runs.min_max(width_mm)
     return DomainStats(
-        pixel_count=np.bincount(domain, run_lengths, minlength=n_domains).astype(np.int64),
+        domain=candidates,
+        pixel_count=counts[candidates],
         box=box,
         height_min=height_min,
         height_max=height_max,
@@ -80,7 +86,7 @@ def domain_stats(labelling: Labelling, height_mm: np.ndarray, width_mm: np.ndarr
 
 
 def size_gate(stats: DomainStats, config: DetectorConfig, image_shape: tuple[int, int]) -> np.ndarray:
-    """Indices of the domains whose size may be a person's (§2.1), in order of pixel count.
+    """Indices into ``stats`` of the domains whose size may be a person's (§2.1), largest first.
 
     Domains cut by the image border get the relaxed minimum of ``config`` along the cut axis
     (see ``DetectorConfig.min_height_when_cut_m``); the maxima always hold.

@@ -16,7 +16,6 @@ contiguous pixels of each run), never pixel by pixel in Python.  The brute-force
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,99 +24,92 @@ from scipy.sparse.csgraph import connected_components
 
 from .backproject import PointGrid
 
-__all__ = ["Labelling", "label_domains"]
+__all__ = ["Labelling", "Runs", "label_domains", "neighbour_edges"]
+
+
+@dataclass(frozen=True, eq=False)
+class Runs:
+    """The runs of some domains and the per-domain reductions over them.
+
+    ``pixels`` holds the flat raster indices of the runs' pixels, run after run; ``starts`` the
+    index in ``pixels`` of each run's first pixel; ``domain`` the domain (``0 .. n_domains-1``)
+    of each run.  A run's pixels are contiguous in ``pixels``, so every reduction is one
+    ``ufunc.reduceat`` over runs and one accumulation over domains.
+    """
+
+    pixels: np.ndarray
+    starts: np.ndarray
+    domain: np.ndarray
+    n_domains: int
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.diff(self.starts, append=len(self.pixels))
+
+    def pixel_counts(self) -> np.ndarray:
+        return np.bincount(self.domain, self.lengths, minlength=self.n_domains).astype(np.int64)
+
+    def sum(self, values: np.ndarray) -> np.ndarray:
+        """Per-domain sum (float64) of a ``(H, W)`` array over the domain's pixels."""
+        if len(self.starts) == 0:
+            return np.zeros(self.n_domains)
+        per_run = np.add.reduceat(np.take(values.reshape(-1), self.pixels).astype(np.float64), self.starts)
+        return np.bincount(self.domain, per_run, minlength=self.n_domains)
+
+    def min_max(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-domain minimum and maximum (float64) of a ``(H, W)`` array, with one gather."""
+        flat = np.take(values.reshape(-1), self.pixels)
+        extremes = []
+        for ufunc, fill in ((np.minimum, np.inf), (np.maximum, -np.inf)):
+            out = np.full(self.n_domains, fill, dtype=flat.dtype)  # same dtype: ufunc.at's fast path
+            if len(self.starts):
+                ufunc.at(out, self.domain, ufunc.reduceat(flat, self.starts))
+            extremes.append(out.astype(np.float64))
+        return extremes[0], extremes[1]
+
+    def subset(self, domains: np.ndarray) -> Runs:
+        """The runs of ``domains`` only, renumbered ``0 .. len(domains)-1`` in that order; the
+        reductions then cost what those domains' pixels cost, not the whole frame's."""
+        domains = np.asarray(domains, dtype=np.intp)
+        position = np.full(self.n_domains, -1, dtype=np.intp)
+        position[domains] = np.arange(len(domains))
+        runs = np.flatnonzero(position[self.domain] >= 0)
+        lengths = self.lengths[runs]
+        starts = np.zeros(len(runs), dtype=np.intp)
+        np.cumsum(lengths[:-1], out=starts[1:])
+        offsets = np.repeat(self.starts[runs] - starts, lengths) + np.arange(int(lengths.sum()))
+        return Runs(
+            pixels=self.pixels[offsets],
+            starts=starts,
+            domain=position[self.domain[runs]],
+            n_domains=len(domains),
+        )
 
 
 @dataclass(frozen=True, eq=False)
 class Labelling:
-    """The domains of one frame, in run form.
-
-    ``run_of_pixel`` (int32 ``(H, W)``) is the run index of every pixel (-1 where invalid);
-    ``domain_of_run`` (int32 ``(n_runs,)``) the domain index of every run; ``run_starts``
-    the index of each run's first pixel in ``pixels`` (the flat indices of valid pixels, in
-    raster order).  Domains are numbered ``0 .. n_domains - 1``.
-    """
+    """The domains of one frame: ``runs`` of every domain (numbered ``0 .. n_domains-1``) and
+    ``run_of_pixel`` (int32 ``(H, W)``), the run of every pixel (-1 where invalid)."""
 
     shape: tuple[int, int]
-    pixels: np.ndarray
-    run_starts: np.ndarray
+    runs: Runs
     run_of_pixel: np.ndarray
-    domain_of_run: np.ndarray
-    n_domains: int
+
+    @property
+    def n_domains(self) -> int:
+        return self.runs.n_domains
 
     def labels(self) -> np.ndarray:
         """Domain label image, int32 ``(H, W)``: ``-1`` where there is no domain."""
         out = np.full(self.shape[0] * self.shape[1], -1, dtype=np.int32)
-        run_index = np.repeat(
-            np.arange(len(self.run_starts)), np.diff(self.run_starts, append=len(self.pixels))
-        )
-        out[self.pixels] = self.domain_of_run[run_index]
+        out[self.runs.pixels] = np.repeat(self.runs.domain, self.runs.lengths)
         return out.reshape(self.shape)
 
     def domain_mask(self, domain: int, box: tuple[int, int, int, int]) -> np.ndarray:
         """Boolean mask of one domain inside the pixel box ``(x0, y0, x1, y1)`` (inclusive)."""
         x0, y0, x1, y1 = box
         runs = self.run_of_pixel[y0 : y1 + 1, x0 : x1 + 1]
-        return (runs >= 0) & (self.domain_of_run[np.maximum(runs, 0)] == domain)
-
-    def _run_lengths(self) -> np.ndarray:
-        return np.diff(self.run_starts, append=len(self.pixels))
-
-    def _per_run(self, values: np.ndarray) -> np.ndarray:
-        """The pixels of a ``(H, W)`` array in run order (one gather, ``np.take`` is the fast one)."""
-        return np.take(values.reshape(-1), self.pixels)
-
-    def reduce(self, values: np.ndarray, how: str) -> np.ndarray:
-        """Per-domain ``"sum"``, ``"min"`` or ``"max"`` of a ``(H, W)`` array over its pixels."""
-        flat = self._per_run(values)
-        if how == "sum":
-            per_run = np.add.reduceat(flat.astype(np.float64), self.run_starts)
-            return np.bincount(self.domain_of_run, per_run, minlength=self.n_domains)
-        return self._extreme(flat, how)
-
-    def reduce_min_max(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``reduce(values, "min")`` and ``reduce(values, "max")`` with one gather."""
-        flat = self._per_run(values)
-        return self._extreme(flat, "min"), self._extreme(flat, "max")
-
-    def _extreme(self, flat: np.ndarray, how: str) -> np.ndarray:
-        # reduceat costs ~20 ns per run: on noisy frames (30k runs) this, not the pixels, dominates.
-        ufunc = {"min": np.minimum, "max": np.maximum}[how]
-        per_run = ufunc.reduceat(flat, self.run_starts)
-        fill = np.inf if how == "min" else -np.inf
-        out = np.full(self.n_domains, fill, dtype=per_run.dtype)  # same dtype: ufunc.at's fast path
-        ufunc.at(out, self.domain_of_run, per_run)
-        return out.astype(np.float64)
-
-    def domain_sums(self, arrays: Sequence[np.ndarray], domains: np.ndarray) -> np.ndarray:
-        """``reduce(a, "sum")[domains]`` for every ``(H, W)`` array ``a``, as float64
-        ``(len(domains), len(arrays))``, touching only those domains' runs.
-
-        The per-run sums and their accumulation order are those of ``reduce``, so the result is
-        identical bit for bit; the cost follows the selected domains' pixels, not the frame's.
-        """
-        domains = np.asarray(domains, dtype=np.intp)
-        position = np.full(self.n_domains, -1, dtype=np.intp)
-        position[domains] = np.arange(len(domains))
-        runs = np.flatnonzero(position[self.domain_of_run] >= 0)
-        out = np.zeros((len(domains), len(arrays)))
-        if len(runs) == 0:
-            return out
-        lengths = self._run_lengths()[runs]
-        starts = np.zeros(len(runs), dtype=np.intp)
-        np.cumsum(lengths[:-1], out=starts[1:])
-        # The raster indices of the selected runs' pixels, run after run.
-        selected = self.pixels[
-            np.repeat(self.run_starts[runs] - starts, lengths) + np.arange(int(lengths.sum()))
-        ]
-        owner = position[self.domain_of_run[runs]]
-        for column, values in enumerate(arrays):
-            flat = np.take(values.reshape(-1), selected).astype(np.float64)
-            out[:, column] = np.bincount(owner, np.add.reduceat(flat, starts), minlength=len(domains))
-        return out
-
-    def pixel_counts(self) -> np.ndarray:
-        return np.bincount(self.domain_of_run, self._run_lengths(), minlength=self.n_domains).astype(np.int64)
+        return (runs >= 0) & (self.runs.domain[np.maximum(runs, 0)] == domain)
 
 
 def neighbour_edges(
@@ -186,9 +178,6 @@ def label_domains(points: PointGrid, valid: np.ndarray, max_distance_mm: float =
         domain_of_run = domain_of_run.astype(np.int32)
     return Labelling(
         shape=(height, width),
-        pixels=pixels,
-        run_starts=run_starts,
+        runs=Runs(pixels=pixels, starts=run_starts, domain=domain_of_run, n_domains=int(n_domains)),
         run_of_pixel=run_of_pixel,
-        domain_of_run=domain_of_run,
-        n_domains=int(n_domains),
     )
