@@ -4,6 +4,8 @@
         [--floor-plane a,b,c,d | --sensor-height H [--pitch P] [--roll R]] --json [--overlay out.png]
     fcm-people detect FRAME.pcd [...]
     fcm-people train [--data DIR] [--out models/] [--seed 0]
+    fcm-people serve [--host 127.0.0.1] [--port 8000] [--mode peer|client|router] [--connect E]
+        [--listen E] [--config ZENOH.json5] [--no-zenoh] [--models DIR] ...   (flags override FCM_PEOPLE_*)
 """
 
 from __future__ import annotations
@@ -84,6 +86,82 @@ def _train(args: argparse.Namespace) -> int:
     return train_command(args)
 
 
+# serve flag -> Settings field; flags left out keep the environment's (or the default) value
+_SERVE_FLAGS = {
+    "models": "models_dir",
+    "pipeline": "mode",
+    "target": "target",
+    "host": "host",
+    "port": "port",
+    "zenoh": "zenoh_enabled",
+    "mode": "zenoh_mode",
+    "connect": "zenoh_connect",
+    "listen": "zenoh_listen",
+    "config": "zenoh_config",
+    "key_prefix": "key_prefix",
+    "max_body_bytes": "max_body_bytes",
+    "max_frame_pixels": "max_frame_pixels",
+    "body_timeout": "body_timeout_s",
+    "workers": "workers",
+    "max_inflight": "max_inflight",
+    "log_level": "log_level",
+    "log_format": "log_format",
+}
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from service.app import run
+    from service.settings import Settings
+
+    overrides = {field: getattr(args, flag) for flag, field in _SERVE_FLAGS.items()}
+    try:
+        settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'settings'}: {e['msg'].removeprefix('Value error, ')}"
+            for e in exc.errors()
+        )
+        raise ValueError(f"invalid settings: {problems}") from None
+    return run(settings)
+
+
+def _add_serve(commands: argparse._SubParsersAction) -> None:
+    serve = commands.add_parser(
+        "serve",
+        help="run the HTTP and Zenoh service",
+        description="Run the service: HTTP (uvicorn) and Zenoh, models loaded once. Every flag "
+        "overrides its FCM_PEOPLE_* environment variable (e.g. --port / FCM_PEOPLE_PORT).",
+    )
+    serve.add_argument("--host", help="HTTP bind address (default 127.0.0.1; 0.0.0.0 in containers)")
+    serve.add_argument("--port", type=int, help="HTTP port (default 8000)")
+    serve.add_argument(
+        "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
+    )
+    serve.add_argument("--pipeline", choices=["default", "paper"], help="pipeline variant (default: default)")
+    serve.add_argument("--target", help="target colour model file")
+    zenoh = serve.add_argument_group("Zenoh (flags as in zenoh's own tools)")
+    zenoh.add_argument("--mode", "-m", choices=["peer", "client", "router"], help="Zenoh mode (default peer)")
+    zenoh.add_argument("--connect", "-e", action="append", help="endpoint to connect to (repeatable)")
+    zenoh.add_argument("--listen", "-l", action="append", help="endpoint to listen on (repeatable)")
+    zenoh.add_argument("--config", "-c", help="Zenoh JSON5 configuration file")
+    zenoh.add_argument("--key-prefix", help="key expressions <prefix>/<robot>/frame ... (default fcm)")
+    zenoh.add_argument(
+        "--no-zenoh", dest="zenoh", action="store_const", const=False, help="HTTP only, no Zenoh session"
+    )
+    limits = serve.add_argument_group("limits")
+    limits.add_argument("--max-body-bytes", type=int, help="largest HTTP body (default 16 MiB)")
+    limits.add_argument("--max-frame-pixels", type=int, help="largest H*W of a frame (default 4096*4096)")
+    limits.add_argument("--body-timeout", type=float, help="seconds to wait for a request body (default 30)")
+    limits.add_argument("--workers", type=int, help="detection threads (default 2)")
+    limits.add_argument("--max-inflight", type=int, help="HTTP detections admitted at once (default 8)")
+    logs = serve.add_argument_group("logs")
+    logs.add_argument("--log-level", help="DEBUG, INFO (default), WARNING or ERROR")
+    logs.add_argument("--log-format", choices=["text", "json"], help="text (default) or json lines")
+    serve.set_defaults(handler=_serve)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fcm-people", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -117,6 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--report-only", action="store_true", help="print the evaluation table, write no model"
     )
     train.set_defaults(handler=_train)
+
+    _add_serve(commands)
     return parser
 
 

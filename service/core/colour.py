@@ -33,8 +33,8 @@ L2 distance (true: gray 64.7, cyan 163.8, green 165.0) and is "replaced with gre
 under CIEDE2000.  With the conversion implemented here (sRGB decoding, D65, CSS colours) its
 CIEDE2000 differences are gray 23.05, cyan 24.32, green 24.88 (colour-science 0.4.7 agrees:
 23.06, 24.32, 24.88): gray is still nearest, though all three are within 1.9, and its eq 8
-memberships are gray 0.183, cyan 0.165, green 0.157.  Hypotheses tried
-(``/work/scratch/colour/puzzle.py``, ``puzzle2.py``; ΔE00 to gray / green / cyan -> nearest):
+memberships are gray 0.183, cyan 0.165, green 0.157.  Hypotheses tried (ΔE00 to gray /
+green / cyan -> nearest; ``tests/test_colour.py`` checks the standard-conversion figures):
 
 - OpenCV 8-bit Lab codes (``cvtColor`` on ``uint8``: L*255/100, a+128, b+128) used as
   L*a*b*: 12.22 / 23.18 / 24.56 -> gray (orange second).  Does not reproduce; the same codes

@@ -1,0 +1,299 @@
+"""Zenoh end to end: frame -> result latency and throughput on loopback, with real 640x480 frames.
+
+Runs the service's Zenoh front end in a child process (its own interpreter, as in production)
+and a robot peer here.  Prints figures beside the targets; never asserts.
+
+    python bench/bench_zenoh.py                 # 60 s at 30 fps, then the throughput run
+    python bench/bench_zenoh.py --seconds 10 --robots 4 --workers 2
+
+Phases
+------
+1. latency: one robot publishes the office1 frame (640x480 depth + colour, ~1.5 MB) at
+   ``--fps`` for ``--seconds``; frame -> result latency p50/p99 over the results that came
+   back (frames replaced by a newer one before processing are counted as dropped).  The same
+   run with a null detector (returns no domains at once) gives the front end's own share.
+2. throughput: ``--robots`` robots, each publishing its next frame as soon as its previous
+   result arrives (closed loop), for ``--throughput-seconds``: results per second.
+3. memory: VmRSS and VmHWM (peak) of the service process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import zenoh  # noqa: E402
+
+from client import wire  # noqa: E402
+from service.core.frame import Frame, Intrinsics  # noqa: E402
+from service.core.io import frame_from_files  # noqa: E402
+from service.zenoh_front import zenoh_config  # noqa: E402
+
+FIXTURES = REPO / "tests" / "fixtures"
+NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
+TARGETS = {"p50_ms": 8.0, "p99_ms": 20.0, "fps": 120.0, "rss_mb": 250.0}
+
+
+def office_frame() -> Frame:
+    return frame_from_files(
+        FIXTURES / "office1_depth_mm.png",
+        FIXTURES / "office1_rgb.png",
+        intrinsics=Intrinsics(525.0, 525.0, 320.0, 240.0),
+    )
+
+
+def encode(frame: Frame, frame_id: str) -> bytes:
+    return wire.encode_frame(frame.depth, intrinsics=frame.intrinsics, color=frame.color, frame_id=frame_id)
+
+
+# --------------------------------------------------------------------------------------------
+# the service side (child process)
+# --------------------------------------------------------------------------------------------
+
+
+class NullDetector:
+    """Answers every frame at once with no domains: the front end's own cost."""
+
+    def detect(self, frame: Frame) -> Any:
+        from service.core.results import Detection
+
+        return Detection(domains=(), timings={"total_ms": 0.0}, frame_id=frame.frame_id, shape=frame.shape)
+
+
+def serve(endpoint: str, workers: int, null: bool) -> None:
+    from service.core.loading import load_detector
+    from service.zenoh_front import ZenohFront, ZenohOptions
+
+    detector: Any = NullDetector() if null else load_detector()
+    options = ZenohOptions(
+        mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, workers=workers, query_workers=1
+    )
+    with ZenohFront(detector, options) as front:
+        print("ready", flush=True)
+        sys.stdin.read()  # until the parent closes our stdin
+        stats = front.stats
+        print(f"stats received={stats.frames_received} dropped={stats.frames_dropped}", file=sys.stderr)
+
+
+def rss_mb(pid: int) -> tuple[float, float]:
+    fields = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, value = line.partition(":")
+        fields[key] = value.strip()
+    return int(fields["VmRSS"].split()[0]) / 1024, int(fields["VmHWM"].split()[0]) / 1024
+
+
+class Service:
+    def __init__(self, workers: int, null: bool = False) -> None:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        cmd = [sys.executable, __file__, "--serve", self.endpoint, "--workers", str(workers)]
+        if null:
+            cmd.append("--null")
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()
+        if line.strip() != "ready":
+            raise RuntimeError(f"service did not start: {line!r}")
+
+    def close(self) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        try:
+            self.proc.wait(30)
+        except subprocess.TimeoutExpired:
+            print("service did not exit within 30 s; killing it", file=sys.stderr)
+            self.proc.kill()
+
+
+# --------------------------------------------------------------------------------------------
+# the robot side
+# --------------------------------------------------------------------------------------------
+
+
+class Robot:
+    """One robot: a BLOCK publisher of frames and a subscriber to its results."""
+
+    def __init__(self, session: zenoh.Session, name: str) -> None:
+        self.name = name
+        self.sent: dict[str, float] = {}
+        self.latencies: list[float] = []
+        self.detector_ms: list[float] = []
+        self.errors = 0
+        self.arrived = threading.Event()
+        self.lock = threading.Lock()
+        self.publisher = session.declare_publisher(
+            f"fcm/{name}/frame", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self.subscriber = session.declare_subscriber(f"fcm/{name}/detections", self._on_result)
+        matched = threading.Event()
+        listener = self.publisher.declare_matching_listener(lambda s: s.matching and matched.set())
+        if not (self.publisher.matching_status.matching or matched.wait(20)):
+            raise RuntimeError("the service's subscriber was never matched")
+        listener.undeclare()
+
+    def _on_result(self, sample: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        result = wire.decode_result(sample.payload.to_bytes())
+        with self.lock:
+            sent = self.sent.pop(str(result.get("frame_id")), None)
+            if wire.is_error(result) or sent is None:
+                self.errors += 1
+            else:
+                self.latencies.append((now - sent) * 1000.0)
+                self.detector_ms.append(float(result["timings"].get("total_ms", 0.0)))
+        self.arrived.set()
+
+    def put(self, payload: bytes, frame_id: str) -> None:
+        with self.lock:
+            self.sent[frame_id] = time.perf_counter()
+        self.publisher.put(payload)
+
+
+def latency_run(endpoint: str, frame: Frame, fps: float, seconds: float, warmup: int = 10) -> dict[str, Any]:
+    conf = zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)
+    with zenoh.open(conf) as session:
+        robot = Robot(session, "lat")
+        for i in range(warmup):  # shared-memory pool and first-call costs
+            robot.arrived.clear()
+            robot.put(encode(frame, f"warm-{i}"), f"warm-{i}")
+            robot.arrived.wait(5)
+        with robot.lock:
+            robot.latencies.clear()
+            robot.detector_ms.clear()
+            robot.sent.clear()
+        period = 1.0 / fps
+        n = int(seconds * fps)
+        start = time.perf_counter()
+        for i in range(n):
+            due = start + i * period
+            delay = due - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)  # pacing the sender, not synchronising a test
+            frame_id = f"f{i}"
+            robot.put(encode(frame, frame_id), frame_id)
+        deadline = time.perf_counter() + 5
+        while time.perf_counter() < deadline:
+            with robot.lock:
+                if not robot.sent or len(robot.latencies) + robot.errors >= n:
+                    break
+            robot.arrived.wait(0.2)
+            robot.arrived.clear()
+        with robot.lock:
+            lat = np.array(robot.latencies)
+            det = np.array(robot.detector_ms)
+            lost = len(robot.sent)
+    return {"sent": n, "results": len(lat), "dropped": lost, "lat": lat, "det": det}
+
+
+def throughput_run(endpoint: str, frame: Frame, robots: int, seconds: float) -> dict[str, Any]:
+    conf = zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)
+    stop = threading.Event()
+    counts = [0] * robots
+    with zenoh.open(conf) as session:
+        fleet = [Robot(session, f"tp{i}") for i in range(robots)]
+
+        def drive(index: int) -> None:
+            robot, seq = fleet[index], 0
+            while not stop.is_set():
+                robot.arrived.clear()
+                frame_id = f"{robot.name}-{seq}"
+                robot.put(encode(frame, frame_id), frame_id)
+                if robot.arrived.wait(10):
+                    counts[index] += 1
+                seq += 1
+
+        threads = [threading.Thread(target=drive, args=(i,), daemon=True) for i in range(robots)]
+        start = time.perf_counter()
+        for t in threads:
+            t.start()
+        time.sleep(seconds)  # the measurement window
+        stop.set()
+        elapsed = time.perf_counter() - start
+        for t in threads:
+            t.join(15)
+        lat = np.concatenate([np.array(r.latencies) for r in fleet])
+    return {"results": sum(counts), "fps": sum(counts) / elapsed, "lat": lat}
+
+
+def pct(values: np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--seconds", type=float, default=60.0, help="latency run at --fps (default 60)")
+    parser.add_argument("--fps", type=float, default=30.0)
+    parser.add_argument("--throughput-seconds", type=float, default=20.0)
+    parser.add_argument("--robots", type=int, default=4, help="robots in the throughput run")
+    parser.add_argument("--workers", type=int, default=2, help="service worker threads")
+    parser.add_argument("--serve", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.serve:
+        serve(args.serve, args.workers, args.null)
+        return
+
+    frame = office_frame()
+    size = len(encode(frame, "f0"))
+    print(f"frame: office1 {frame.shape[1]}x{frame.shape[0]} depth + colour, {size / 1e6:.2f} MB on the wire")
+    print(f"host: {os.cpu_count()} CPUs; service: {args.workers} workers, peer mode, loopback TCP + shm")
+
+    null_seconds = min(args.seconds, 10.0)
+    service = Service(args.workers, null=True)
+    try:
+        null = latency_run(service.endpoint, frame, args.fps, null_seconds)
+    finally:
+        service.close()
+
+    service = Service(args.workers)
+    try:
+        rss_idle = rss_mb(service.proc.pid)
+        real = latency_run(service.endpoint, frame, args.fps, args.seconds)
+        tp = throughput_run(service.endpoint, frame, args.robots, args.throughput_seconds)
+        rss, hwm = rss_mb(service.proc.pid)
+    finally:
+        service.close()
+
+    def row(name: str, value: float, target: str, unit: str = "ms") -> None:
+        print(f"  {name:<44} {value:10.2f} {unit:<4} target {target}")
+
+    print(f"\n1. latency at {args.fps:g} fps, one robot")
+    print(f"   null detector ({null_seconds:g} s): {null['results']}/{null['sent']} results")
+    row("front end + Zenoh p50", pct(null["lat"], 50), f"<= {TARGETS['p50_ms']:g} ms")
+    row("front end + Zenoh p99", pct(null["lat"], 99), f"<= {TARGETS['p99_ms']:g} ms")
+    print(
+        f"   real detector ({args.seconds:g} s): {real['results']}/{real['sent']} results, "
+        f"{real['dropped']} dropped (latest frame wins)"
+    )
+    row("frame -> result p50", pct(real["lat"], 50), f"<= {TARGETS['p50_ms']:g} ms")
+    row("frame -> result p99", pct(real["lat"], 99), f"<= {TARGETS['p99_ms']:g} ms")
+    row("  of which detector p50 (result timings)", pct(real["det"], 50), "-")
+    row("  latency - detector p50", pct(real["lat"] - real["det"], 50), "-")
+    print(f"\n2. throughput, {args.robots} robots closed loop, {args.throughput_seconds:g} s")
+    row("sustained results/s", tp["fps"], f">= {TARGETS['fps']:g}/s per 2-core instance", "/s")
+    row("latency p50 under load", pct(tp["lat"], 50), "-")
+    print("\n3. service process memory")
+    row("RSS after start", rss_idle[0], "-", "MB")
+    row("RSS at the end", rss, f"<= {TARGETS['rss_mb']:g} MB", "MB")
+    row("peak RSS (VmHWM)", hwm, f"<= {TARGETS['rss_mb']:g} MB", "MB")
+
+
+if __name__ == "__main__":
+    main()

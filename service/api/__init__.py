@@ -1,0 +1,17 @@
+"""The HTTP API: one router per file, mounted by :func:`service.app.create_app`.
+
+``health`` (``/healthz``, ``/readyz``, ``/metrics``), ``models`` (``/v1/models``) and ``detect``
+(``/v1/detect``); ``deps`` holds the ``Annotated[..., Depends(...)]`` aliases, ``errors`` the one
+error shape every 4xx/5xx uses, ``schemas`` the response models, ``frames`` the request decoding
+and ``pool`` the bounded detection thread pool.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from . import detect, health, models
+
+__all__ = ["ROUTERS"]
+
+ROUTERS: tuple[APIRouter, ...] = (health.router, models.router, detect.router)

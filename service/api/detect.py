@@ -1,0 +1,284 @@
+"""``POST /v1/detect``: one frame in (multipart image files or a binary wire frame), results out.
+
+Order of work, so that nothing unbounded happens before a check:
+
+1. the media type (415) and readiness (503);
+2. a place in the detection pool (503 + ``Retry-After`` when all are taken; nothing queues
+   beyond ``max_inflight``);
+3. the body, refused from its ``Content-Length`` or while streaming past ``max_body_bytes`` (413),
+   or when it does not arrive within ``body_timeout_s`` (408);
+4. in a worker thread: decoding (400 ``bad_frame``, 413 past ``max_frame_pixels``), detection,
+   and the overlay PNG when asked for.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import logging
+import time
+from collections.abc import Callable
+from typing import Annotated, Any, Literal
+
+import cv2
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import Response
+from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from client.wire import encode_result
+from service.core.detector import Detector
+from service.core.frame import Frame, FrameError
+from service.core.overlay import draw_overlay
+from service.core.results import Detection, detection_to_dict
+from service.frames import FrameTooLarge, frame_from_upload, frame_from_wire
+
+from .deps import ReadyDetector, State
+from .errors import ApiError, error_responses
+from .pool import PoolBusy
+from .schemas import DetectResponse
+
+__all__ = ["router"]
+
+log = logging.getLogger("service.http")
+router = APIRouter(tags=["detection"])
+
+ROBOT = "http"
+MULTIPART = "multipart/form-data"
+OCTET_STREAM = "application/octet-stream"
+FILE_FIELDS = ("depth", "color")
+TEXT_FIELDS = ("intrinsics", "floor_plane", "sensor_height", "pitch", "roll", "frame_id")
+
+_MULTIPART_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "required": ["depth", "intrinsics"],
+    "properties": {
+        "depth": {
+            "type": "string",
+            "format": "binary",
+            "description": "16-bit single-channel PNG or TIFF, millimetres (0 = no reading)",
+        },
+        "color": {
+            "type": "string",
+            "format": "binary",
+            "description": "8-bit PNG or JPEG registered to the depth image (same size); optional",
+        },
+        "intrinsics": {
+            "type": "string",
+            "description": "fx,fy,cx,cy in pixels",
+            "example": "525,525,320,240",
+        },
+        "floor_plane": {
+            "type": "string",
+            "description": "a,b,c,d of the floor plane in the camera frame, metres (or sensor_height)",
+            "example": "0,-1,0,0.74",
+        },
+        "sensor_height": {"type": "number", "description": "camera height above the floor, metres"},
+        "pitch": {
+            "type": "number",
+            "description": "camera pitch, degrees, down positive (with sensor_height)",
+        },
+        "roll": {"type": "number", "description": "camera roll, degrees (with sensor_height)"},
+        "frame_id": {"type": "string", "description": "carried into the result"},
+    },
+}
+
+_REQUEST_BODY: dict[str, Any] = {
+    "required": True,
+    "description": "Either image files and fields (multipart) or one binary wire frame (client.wire).",
+    "content": {
+        MULTIPART: {
+            "schema": _MULTIPART_SCHEMA,
+            "encoding": {
+                "depth": {"contentType": "image/png, image/tiff, application/octet-stream"},
+                "color": {"contentType": "image/png, image/jpeg, application/octet-stream"},
+            },
+        },
+        OCTET_STREAM: {
+            "schema": {
+                "type": "string",
+                "format": "binary",
+                "description": "a wire frame: header 'FCMP', version, shape, intrinsics, floor, "
+                "frame id, timestamp, then raw uint16 depth and optional uint8 RGB (see client/wire.py)",
+            }
+        },
+    },
+}
+
+_RESPONSES: dict[int | str, dict[str, Any]] = {
+    200: {
+        "description": "The domains of the frame (JSON), or with ?overlay=png the overlay image",
+        "content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+    },
+    **error_responses(400, 408, 413, 415, 422, 503),
+}
+
+
+def _media_type(request: Request) -> str:
+    media = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+    if media not in (MULTIPART, OCTET_STREAM):
+        found = media or "no Content-Type"
+        raise ApiError(
+            415,
+            "unsupported_media_type",
+            f"expected {MULTIPART} (files depth, color; fields intrinsics, ...) or {OCTET_STREAM} "
+            f"(a wire frame), found {found}",
+        )
+    return media
+
+
+def _too_large(what: str, size: int | str, limit: int) -> ApiError:
+    return ApiError(
+        413, "payload_too_large", f"{what} of {size} bytes is more than the limit of {limit} bytes"
+    )
+
+
+async def _read_body(request: Request, limit: int, timeout_s: float) -> bytes:
+    declared = request.headers.get("content-length")
+    if declared is not None:
+        if not declared.strip().isdigit():
+            raise ApiError(400, "bad_request", f"Content-Length must be a number of bytes, got {declared!r}")
+        if int(declared) > limit:
+            raise _too_large("body", int(declared), limit)
+    chunks: list[bytes] = []
+    total = 0
+    try:
+        async with asyncio.timeout(timeout_s):
+            async for chunk in request.stream():
+                total += len(chunk)
+                if total > limit:
+                    raise _too_large("body", f"more than {limit}", limit)
+                chunks.append(chunk)
+    except TimeoutError:
+        raise ApiError(
+            408, "request_timeout", f"the body did not arrive within {timeout_s} s ({total} bytes read)"
+        ) from None
+    return b"".join(chunks)
+
+
+async def _read_form(request: Request, body: bytes) -> dict[str, Any]:
+    """The multipart fields as ``frame_from_upload`` keyword arguments (files read into bytes)."""
+
+    async def replay() -> dict[str, Any]:
+        return {"type": "http.request", "body": body, "more_body": False}
+
+    try:
+        form = await Request(request.scope, replay).form(
+            max_files=len(FILE_FIELDS), max_fields=len(TEXT_FIELDS)
+        )
+    except StarletteHTTPException as exc:  # malformed multipart, too many parts
+        raise ApiError(400, "bad_request", f"multipart body: {exc.detail}") from None
+    try:
+        unknown = sorted(set(form.keys()) - set(FILE_FIELDS) - set(TEXT_FIELDS))
+        if unknown:
+            raise FrameError(
+                f"unknown form field(s) {', '.join(unknown)}; expected files {', '.join(FILE_FIELDS)} "
+                f"and fields {', '.join(TEXT_FIELDS)}"
+            )
+        for name in FILE_FIELDS + TEXT_FIELDS:
+            if len(form.getlist(name)) > 1:
+                raise FrameError(f"{name}: given {len(form.getlist(name))} times, expected once")
+        fields: dict[str, Any] = {}
+        for name in FILE_FIELDS:
+            value = form.get(name)
+            if isinstance(value, UploadFile):
+                fields[name] = await value.read()
+            elif value:
+                raise FrameError(f"{name}: expected a file upload (image bytes), got a text field")
+        if "depth" not in fields:
+            raise FrameError("depth: required file field missing (a 16-bit PNG or TIFF in millimetres)")
+        for name in TEXT_FIELDS:
+            value = form.get(name)
+            if isinstance(value, UploadFile):
+                raise FrameError(f"{name}: expected a text field, got a file upload")
+            fields[name] = value
+        return fields
+    finally:
+        await form.close()
+
+
+def _work(
+    detector: Detector, build: Callable[[], Frame], overlay: bool
+) -> tuple[Detection, float, bytes | None]:
+    """Decode, detect and draw, in a worker thread; returns the decode time in ms."""
+    start = time.perf_counter()
+    frame = build()
+    decode_ms = (time.perf_counter() - start) * 1000.0
+    detection = detector.detect(frame)
+    png = None
+    if overlay:
+        ok, encoded = cv2.imencode(".png", draw_overlay(detection, frame.depth, frame.color)[:, :, ::-1])
+        if not ok:
+            raise RuntimeError("OpenCV could not encode the overlay PNG")
+        png = encoded.tobytes()
+    return detection, decode_ms, png
+
+
+@router.post(
+    "/v1/detect",
+    response_model=DetectResponse,
+    summary="Detect people in one RGB-D frame",
+    responses=_RESPONSES,
+    openapi_extra={"requestBody": _REQUEST_BODY},
+)
+async def detect(
+    request: Request,
+    state: State,
+    detector: ReadyDetector,
+    overlay: Annotated[
+        Literal["png"] | None, Query(description="png: answer with the overlay image instead of JSON")
+    ] = None,
+) -> Response:
+    settings, metrics, pool = state.settings, state.metrics, state.pool
+    assert pool is not None  # ReadyDetector guarantees a started service
+    frame_id: str | None = None
+    try:
+        media = _media_type(request)
+        metrics.frame_received(ROBOT)
+        try:
+            async with pool.place():
+                metrics.inflight(ROBOT, 1)
+                try:
+                    body = await _read_body(request, settings.max_body_bytes, settings.body_timeout_s)
+                    build: Callable[[], Frame]
+                    if media == OCTET_STREAM:
+                        build = functools.partial(
+                            frame_from_wire,
+                            body,
+                            max_bytes=settings.max_body_bytes,
+                            max_pixels=settings.max_frame_pixels,
+                        )
+                    else:
+                        fields = await _read_form(request, body)
+                        frame_id = fields.get("frame_id")
+                        build = functools.partial(
+                            frame_from_upload, **fields, max_pixels=settings.max_frame_pixels
+                        )
+                    detection, decode_ms, png = await pool.run(
+                        functools.partial(_work, detector, build, overlay == "png")
+                    )
+                finally:
+                    metrics.inflight(ROBOT, -1)
+        except PoolBusy as exc:
+            metrics.frame_dropped(ROBOT)
+            raise ApiError(503, "busy", f"busy: {exc}; retry shortly", headers={"Retry-After": "1"}) from None
+        except FrameTooLarge as exc:
+            raise ApiError(413, "payload_too_large", str(exc), frame_id=frame_id) from None
+        except FrameError as exc:
+            raise ApiError(400, "bad_frame", str(exc), frame_id=frame_id) from None
+    except ApiError as exc:
+        if exc.code != "busy":  # a busy refusal is counted as a drop
+            metrics.error(ROBOT, exc.code)
+        log.info("detect refused: %s %s", exc.status, exc.message, extra={"code": exc.code})
+        raise
+    metrics.result_published(ROBOT, {**detection.timings, "decode_ms": decode_ms})
+    log.debug(
+        "detect %s: %d domains in %.1f ms",
+        detection.frame_id,
+        len(detection.domains),
+        detection.timings["total_ms"],
+        extra={"frame_id": detection.frame_id, "total_ms": detection.timings["total_ms"]},
+    )
+    if png is not None:
+        return Response(png, media_type="image/png")
+    return Response(encode_result(detection_to_dict(detection)), media_type="application/json")

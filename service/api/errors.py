@@ -1,0 +1,142 @@
+"""The one error shape of the API, its exception and its handlers.
+
+Every error answer, whatever raised it, is ``application/json``::
+
+    {"error": {"code": "bad_frame", "message": "depth: expected 16-bit ..."}, "frame_id": null}
+
+the same payload the Zenoh front end publishes (:func:`client.wire.error_payload`).  ``code`` is
+one of :data:`CODES` (stable, for programs); ``message`` says what was wrong and what was
+expected (for people).
+
+Exceptions::
+
+    ApiError                 raised by the routers: status, code, message (+ headers)
+    HTTPException            Starlette's (404, 405, malformed multipart): code from the status
+    RequestValidationError   FastAPI's (query parameters): 422 validation_error
+    Exception                anything else: 500 internal, logged with its traceback
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from client.wire import error_payload
+
+__all__ = ["CODES", "ApiError", "ErrorBody", "ErrorResponse", "error_responses", "install_handlers"]
+
+log = logging.getLogger("service.http")
+
+CODES = {
+    400: "bad_request",
+    404: "not_found",
+    405: "method_not_allowed",
+    408: "request_timeout",
+    413: "payload_too_large",
+    415: "unsupported_media_type",
+    422: "validation_error",
+    500: "internal",
+    503: "busy",
+}
+
+_DESCRIPTIONS = {
+    400: "The frame or a form field is malformed (code bad_frame or bad_request); the message says how.",
+    408: "The body did not arrive within body_timeout_s.",
+    413: "The body exceeds max_body_bytes or the frame exceeds max_frame_pixels.",
+    415: "Content-Type is neither multipart/form-data nor application/octet-stream.",
+    422: "A query parameter is invalid.",
+    503: "Not ready (code not_ready), or every detection place is taken (code busy; see Retry-After).",
+}
+
+
+class ErrorBody(BaseModel):
+    code: str = Field(description="stable machine-readable code", examples=["bad_frame"])
+    message: str = Field(description="what was wrong and what was expected")
+
+
+class ErrorResponse(BaseModel):
+    """An error answer."""
+
+    error: ErrorBody
+    frame_id: str | None = Field(None, description="the frame's id when it was read before the error")
+
+
+class ApiError(Exception):
+    """An error answer: HTTP ``status``, ``code`` (see :data:`CODES`) and a ``message``."""
+
+    def __init__(
+        self,
+        status: int,
+        code: str,
+        message: str,
+        *,
+        frame_id: str | None = None,
+        headers: dict[str, str] | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.status = status
+        self.code = code
+        self.message = message
+        self.frame_id = frame_id
+        self.headers = headers
+
+
+def error_response(
+    status: int, code: str, message: str, frame_id: str | None = None, headers: dict[str, str] | None = None
+) -> JSONResponse:
+    return JSONResponse(error_payload(code, message, frame_id), status_code=status, headers=headers)
+
+
+def error_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """The ``responses=`` entry of a route answering ``statuses`` with :class:`ErrorResponse`."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for status in statuses:
+        entry: dict[str, Any] = {"model": ErrorResponse, "description": _DESCRIPTIONS.get(status, "Error")}
+        if status == 503:
+            entry["headers"] = {
+                "Retry-After": {"description": "seconds to wait (when busy)", "schema": {"type": "integer"}}
+            }
+        out[status] = entry
+    return out
+
+
+def _validation_message(exc: RequestValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err.get("loc", ()) if p not in ("query", "body"))
+        parts.append(f"{where}: {err.get('msg', 'invalid')}")
+    return "; ".join(parts) or "invalid request"
+
+
+async def _api_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, ApiError)
+    return error_response(exc.status, exc.code, exc.message, exc.frame_id, exc.headers)
+
+
+async def _http_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    code = CODES.get(exc.status_code, "bad_request" if exc.status_code < 500 else "internal")
+    return error_response(exc.status_code, code, str(exc.detail), headers=getattr(exc, "headers", None))
+
+
+async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    return error_response(422, "validation_error", _validation_message(exc))
+
+
+async def _internal_error(request: Request, exc: Exception) -> JSONResponse:
+    log.exception("internal error on %s %s", request.method, request.url.path)
+    return error_response(500, "internal", f"internal error ({type(exc).__name__}); see the service log")
+
+
+def install_handlers(app: FastAPI) -> None:
+    app.add_exception_handler(ApiError, _api_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(Exception, _internal_error)

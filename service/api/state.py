@@ -1,0 +1,39 @@
+"""What the running service holds: settings, metrics, the detector, the pool, the Zenoh front end."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from service.metrics import ServiceMetrics
+from service.settings import Settings
+
+from .pool import DetectionPool
+
+if TYPE_CHECKING:
+    from service.core.detector import Detector
+
+__all__ = ["ServiceState"]
+
+
+@dataclass(eq=False)
+class ServiceState:
+    """Built by ``create_app``; the lifespan fills in ``detector`` and ``zenoh``."""
+
+    settings: Settings
+    metrics: ServiceMetrics = field(default_factory=ServiceMetrics)
+    pool: DetectionPool | None = None
+    detector: Detector | None = None
+    zenoh: Any = None  # service.zenoh_front.ZenohFront when enabled and started
+    not_ready_reason: str = "models are loading"
+
+    def readiness(self) -> str | None:
+        """None when ready, else why not."""
+        if self.detector is None or self.pool is None:
+            return self.not_ready_reason
+        if self.settings.zenoh_enabled:
+            if self.zenoh is None:
+                return "Zenoh front end not started"
+            if not self.zenoh.is_up:
+                return "Zenoh session is down"
+        return None

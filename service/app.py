@@ -1,0 +1,173 @@
+"""The service process: the FastAPI app, its lifespan, logging, and uvicorn.
+
+``create_app(settings)`` builds the app without loading anything; its lifespan then
+
+1. loads the detector once (``load_detector``; a bad model file stops the start-up with the
+   model's own message),
+2. starts the Zenoh front end (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is
+   off: it is imported only then, so an HTTP-only service never imports zenoh,
+3. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
+   stopped pool) and the detection pool.
+
+``run(settings)`` configures logging and serves the app with uvicorn (one process; Zenoh must
+not be opened before a fork, so there are no uvicorn workers).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import sys
+import time
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import FastAPI
+
+from service.api import ROUTERS
+from service.api.errors import install_handlers
+from service.api.pool import DetectionPool
+from service.api.state import ServiceState
+from service.core.detector import Detector
+from service.metrics import ServiceMetrics
+from service.settings import Settings
+
+__all__ = ["JsonFormatter", "configure_logging", "create_app", "run"]
+
+log = logging.getLogger("service")
+
+_RECORD_FIELDS = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {"message", "asctime"}
+
+
+class JsonFormatter(logging.Formatter):
+    """One JSON object per line: ``ts``, ``level``, ``logger``, ``msg`` and any ``extra=`` fields."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        entry: dict[str, Any] = {
+            "ts": round(record.created, 3),
+            "level": record.levelname,
+            "logger": record.name,
+            "msg": record.getMessage(),
+        }
+        entry.update({k: v for k, v in vars(record).items() if k not in _RECORD_FIELDS})
+        if record.exc_info:
+            entry["exc"] = self.formatException(record.exc_info)
+        return json.dumps(entry, default=str)
+
+
+def configure_logging(level: str = "INFO", fmt: str = "text") -> None:
+    """Log to stderr for the whole process (uvicorn's loggers included), as text or JSON lines."""
+    handler = logging.StreamHandler(sys.stderr)
+    if fmt == "json":
+        handler.setFormatter(JsonFormatter())
+    else:
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(level)
+    for name in ("uvicorn", "uvicorn.error", "uvicorn.access"):
+        logging.getLogger(name).handlers[:] = []
+        logging.getLogger(name).propagate = True
+
+
+def _load_detector(settings: Settings) -> Detector:
+    from service.core.loading import load_detector
+
+    return load_detector(settings.models_dir, mode=settings.mode, target=settings.target)
+
+
+def _start_zenoh(state: ServiceState) -> Any:
+    try:
+        from service.zenoh_front import ZenohFront
+    except ModuleNotFoundError as exc:
+        if exc.name != "service.zenoh_front":
+            raise
+        raise RuntimeError(
+            "the Zenoh front end (service/zenoh_front.py) is not installed; run with --no-zenoh "
+            "(FCM_PEOPLE_ZENOH_ENABLED=false) for HTTP only"
+        ) from None
+    assert state.detector is not None
+    front = ZenohFront(state.detector, state.settings, state.metrics)
+    front.start()
+    return front
+
+
+@contextlib.asynccontextmanager
+async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    state: ServiceState = app.state.service
+    settings = state.settings
+    start = time.perf_counter()
+    detector = await asyncio.to_thread(_load_detector, settings)
+    state.detector = detector
+    state.pool = DetectionPool(settings.workers, settings.max_inflight)
+    log.info(
+        "models loaded in %.0f ms (mode %s, target %s)",
+        (time.perf_counter() - start) * 1000.0,
+        settings.mode,
+        "yes" if detector.target_model is not None else "none",
+    )
+    try:
+        if settings.zenoh_enabled:
+            state.zenoh = await asyncio.to_thread(_start_zenoh, state)
+            log.info("Zenoh front end started (key prefix %s)", settings.key_prefix)
+        yield
+    finally:
+        state.not_ready_reason = "shutting down"
+        if state.zenoh is not None:
+            await asyncio.to_thread(state.zenoh.close)
+            state.zenoh = None
+        pool, state.pool, state.detector = state.pool, None, None
+        await asyncio.to_thread(pool.shutdown)
+        log.info("stopped")
+
+
+def create_app(settings: Settings, *, metrics: ServiceMetrics | None = None) -> FastAPI:
+    """The FastAPI app for ``settings``; nothing is loaded until its lifespan runs."""
+    # OpenCV's own decoder limit, a backstop for TIFF/JPEG bombs (read at the first decode).
+    os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(settings.max_frame_pixels))
+    app = FastAPI(
+        title="fcm-people",
+        version=_version(),
+        summary="People, and one target person, in RGB-D frames (FCM on Fourier descriptors and colour)",
+        lifespan=lifespan,
+    )
+    app.state.service = ServiceState(settings=settings, metrics=metrics or ServiceMetrics())
+    install_handlers(app)
+    for router in ROUTERS:
+        app.include_router(router)
+    return app
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("fcm-people")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def run(settings: Settings) -> int:
+    """Serve until SIGINT/SIGTERM; returns the exit status."""
+    import uvicorn
+
+    configure_logging(settings.log_level, settings.log_format)
+    config = uvicorn.Config(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_config=None,
+        log_level=settings.log_level.lower(),
+        lifespan="on",
+        timeout_graceful_shutdown=5,
+        server_header=False,
+    )
+    server = uvicorn.Server(config)
+    try:
+        server.run()
+    except KeyboardInterrupt:  # uvicorn re-raises the SIGINT it handled, after a clean shutdown
+        pass
+    return 0 if server.started else 3

@@ -1,0 +1,143 @@
+"""Settings of the service process, from flags and ``FCM_PEOPLE_*`` environment variables.
+
+Every field reads the environment variable ``FCM_PEOPLE_<FIELD>`` (for instance
+``FCM_PEOPLE_PORT=8080``, ``FCM_PEOPLE_ZENOH_CONNECT=tcp/10.0.0.2:7447,tcp/10.0.0.3:7447``);
+``fcm-people serve`` flags override the environment.  Lists are comma-separated or JSON.
+Values that are unsafe or cannot work (a port out of range, a missing model directory or Zenoh
+config file, a key prefix with wildcards, limits of zero) fail at start-up with a message naming
+the setting.  Nothing is created at import time: build ``Settings()`` where it is needed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import AliasChoices, Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+__all__ = ["Settings", "ZenohMode"]
+
+ZenohMode = Literal["peer", "client", "router"]
+LogLevel = Literal["DEBUG", "INFO", "WARNING", "ERROR"]
+LogFormat = Literal["text", "json"]
+EndpointList = Annotated[list[str], NoDecode]
+
+MIB = 1024 * 1024
+
+
+class Settings(BaseSettings):
+    """What ``fcm-people serve`` runs with (see the module docstring for sources)."""
+
+    model_config = SettingsConfigDict(env_prefix="FCM_PEOPLE_", extra="forbid", populate_by_name=True)
+
+    # models
+    models_dir: Path | None = Field(
+        default=None,
+        validation_alias=AliasChoices("FCM_PEOPLE_MODELS_DIR", "FCM_PEOPLE_MODELS"),
+        description="model directory; default: the shipped models/ ($FCM_PEOPLE_MODELS is also read)",
+    )
+    mode: Literal["default", "paper"] = Field("default", description="pipeline variant and shape model")
+    target: Path | None = Field(None, description="target colour model file (default: target-default.json)")
+
+    # HTTP
+    host: str = Field("127.0.0.1", description="HTTP bind address (0.0.0.0 in containers)")
+    port: int = Field(8000, ge=1, le=65535, description="HTTP port")
+
+    # Zenoh
+    zenoh_enabled: bool = Field(True, description="run the Zenoh front end (off: HTTP only)")
+    zenoh_mode: ZenohMode | None = Field(None, description="peer (default), client or router")
+    zenoh_connect: EndpointList = Field(default_factory=list, description="endpoints to connect to")
+    zenoh_listen: EndpointList = Field(default_factory=list, description="endpoints to listen on")
+    zenoh_config: Path | None = Field(None, description="Zenoh JSON5 configuration file")
+    key_prefix: str = Field("fcm", description="key expressions are <prefix>/<robot>/frame etc.")
+
+    # limits
+    max_body_bytes: int = Field(16 * MIB, ge=1024, le=1024 * MIB, description="largest HTTP body")
+    max_frame_pixels: int = Field(4096 * 4096, ge=4, le=1 << 28, description="largest H * W of a frame")
+    body_timeout_s: float = Field(
+        30.0, gt=0, le=600, description="longest wait for a request body (a stalled client holds a place)"
+    )
+    workers: int = Field(2, ge=1, le=64, description="detection threads")
+    max_inflight: int = Field(
+        8, ge=1, le=1024, description="HTTP detections admitted at once (running + waiting); more get 503"
+    )
+
+    # logs
+    log_level: LogLevel = "INFO"
+    log_format: LogFormat = Field("text", description="text, or json (one object per line)")
+
+    @field_validator("zenoh_connect", "zenoh_listen", mode="before")
+    @classmethod
+    def _split_endpoints(cls, value: object) -> object:
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                return json.loads(text)
+            return [part.strip() for part in text.split(",") if part.strip()]
+        return value
+
+    @field_validator("zenoh_connect", "zenoh_listen")
+    @classmethod
+    def _check_endpoints(cls, value: list[str]) -> list[str]:
+        for endpoint in value:
+            if "/" not in endpoint or endpoint.startswith("/"):
+                raise ValueError(f"Zenoh endpoints look like tcp/HOST:PORT, got {endpoint!r}")
+        return value
+
+    @field_validator("log_level", mode="before")
+    @classmethod
+    def _upper(cls, value: object) -> object:
+        return value.upper() if isinstance(value, str) else value
+
+    @field_validator("host")
+    @classmethod
+    def _check_host(cls, value: str) -> str:
+        value = value.strip()
+        if not value or any(c.isspace() for c in value):
+            raise ValueError(f"host must be an address such as 127.0.0.1 or 0.0.0.0, got {value!r}")
+        return value
+
+    @field_validator("key_prefix")
+    @classmethod
+    def _check_prefix(cls, value: str) -> str:
+        chunks = value.split("/")
+        if not value or any(not c for c in chunks):
+            raise ValueError(f"key prefix must be non-empty chunks separated by '/', got {value!r}")
+        bad = [c for c in "*$?#" if c in value]
+        if bad:
+            raise ValueError(
+                f"key prefix must not contain Zenoh wildcards or {''.join(bad)!r}, got {value!r}"
+            )
+        return value
+
+    @model_validator(mode="after")
+    def _check_files(self) -> Settings:
+        if self.models_dir is not None and not self.models_dir.is_dir():
+            raise ValueError(f"models_dir: {self.models_dir} is not a directory")
+        if self.target is not None and not self.target.is_file():
+            raise ValueError(f"target: model file {self.target} not found")
+        if self.zenoh_config is not None and not self.zenoh_config.is_file():
+            raise ValueError(f"zenoh_config: {self.zenoh_config} is not a file")
+        if self.max_inflight < self.workers:
+            raise ValueError(
+                f"max_inflight ({self.max_inflight}) must be at least workers ({self.workers}), "
+                "or some threads never get work"
+            )
+        return self
+
+    def zenoh_json5_overrides(self) -> list[tuple[str, str]]:
+        """``(key, json5 value)`` pairs to ``insert_json5`` into the Zenoh config, as zenoh's tools do.
+
+        The mode is inserted when given, or (as ``"peer"``) when there is no config file to
+        take it from; endpoints only when given.
+        """
+        overrides: list[tuple[str, str]] = []
+        if self.zenoh_mode is not None or self.zenoh_config is None:
+            overrides.append(("mode", json.dumps(self.zenoh_mode or "peer")))
+        if self.zenoh_connect:
+            overrides.append(("connect/endpoints", json.dumps(self.zenoh_connect)))
+        if self.zenoh_listen:
+            overrides.append(("listen/endpoints", json.dumps(self.zenoh_listen)))
+        return overrides

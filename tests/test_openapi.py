@@ -1,0 +1,99 @@
+"""The OpenAPI contract: what the schema documents, and schemathesis against the running app."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import pytest
+import schemathesis
+from hypothesis import HealthCheck, given, settings
+from schemathesis import checks
+from servers import ThreadServer
+
+from service.app import create_app
+from service.settings import Settings
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[ThreadServer]:
+    app = create_app(Settings(zenoh_enabled=False, max_body_bytes=2 * 1024 * 1024, max_frame_pixels=1 << 20))
+    with ThreadServer(app) as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def schema(server: ThreadServer) -> dict[str, Any]:
+    return httpx.get(f"{server.url}/openapi.json").json()
+
+
+def _ref_name(content: dict[str, Any]) -> str:
+    return content["schema"]["$ref"].rsplit("/", 1)[-1]
+
+
+def test_every_operation_is_documented(schema: dict[str, Any]) -> None:
+    assert set(schema["paths"]) == {"/healthz", "/readyz", "/metrics", "/v1/models", "/v1/detect"}
+
+
+def test_detect_documents_both_media_types(schema: dict[str, Any]) -> None:
+    body = schema["paths"]["/v1/detect"]["post"]["requestBody"]
+    assert body["required"] is True
+    multipart = body["content"]["multipart/form-data"]["schema"]
+    assert multipart["required"] == ["depth", "intrinsics"]
+    assert multipart["properties"]["depth"]["format"] == "binary"
+    assert {"color", "floor_plane", "sensor_height", "pitch", "roll", "frame_id"} <= set(
+        multipart["properties"]
+    )
+    assert body["content"]["application/octet-stream"]["schema"]["format"] == "binary"
+
+
+def test_detect_documents_results_and_errors(schema: dict[str, Any]) -> None:
+    responses = schema["paths"]["/v1/detect"]["post"]["responses"]
+    ok = responses["200"]["content"]
+    assert _ref_name(ok["application/json"]) == "DetectResponse" and "image/png" in ok
+    for status in ("400", "408", "413", "415", "422", "503"):
+        assert _ref_name(responses[status]["content"]["application/json"]) == "ErrorResponse", status
+    assert "Retry-After" in responses["503"]["headers"]
+    assert _ref_name(
+        schema["paths"]["/readyz"]["get"]["responses"]["503"]["content"]["application/json"]
+    ) == ("ErrorResponse")
+    components = schema["components"]["schemas"]
+    assert set(components["ErrorResponse"]["required"]) == {"error"}
+    assert set(components["ErrorBody"]["required"]) == {"code", "message"}
+    assert {"frame_id", "domains", "timings"} <= set(components["DetectResponse"]["required"])
+    assert "HTTPValidationError" not in components  # every error uses the one shape
+
+
+def test_metrics_is_text(schema: dict[str, Any]) -> None:
+    assert "text/plain" in schema["paths"]["/metrics"]["get"]["responses"]["200"]["content"]
+
+
+CHECKS = [
+    checks.not_a_server_error,
+    checks.status_code_conformance,
+    checks.content_type_conformance,
+    checks.response_headers_conformance,
+    checks.response_schema_conformance,
+]
+
+
+def test_schemathesis_finds_no_server_error_and_no_schema_violation(server: ThreadServer) -> None:
+    api = schemathesis.openapi.from_url(f"{server.url}/openapi.json")
+    operations = [result.ok() for result in api.get_all_operations()]
+    assert len(operations) == 5
+    for operation in operations:
+        examples = 30 if operation.method.upper() == "POST" else 5
+
+        @given(case=operation.as_strategy())
+        @settings(
+            max_examples=examples,
+            deadline=None,
+            database=None,
+            derandomize=True,
+            suppress_health_check=list(HealthCheck),
+        )
+        def check(case: schemathesis.Case) -> None:
+            case.call_and_validate(base_url=server.url, checks=CHECKS)
+
+        check()
