@@ -59,9 +59,24 @@ def main() -> None:
         ("default", default, DEFAULT_METHOD, HEAD_AND_SHOULDER_CROPS),
         ("- head-and-shoulder crops", default, DEFAULT_METHOD, ()),
         ("- 20+60 prototypes (balanced single update)", default, single, HEAD_AND_SHOULDER_CROPS),
-        ("- order weighting 1/|k|", replace(default, order_weight_power=0.0), DEFAULT_METHOD, HEAD_AND_SHOULDER_CROPS),
-        ("- scale normalisation", replace(default, normalised_rows=0), DEFAULT_METHOD, HEAD_AND_SHOULDER_CROPS),
-        ("- closed outline (open instead)", replace(default, contour="open"), DEFAULT_METHOD, HEAD_AND_SHOULDER_CROPS),
+        (
+            "- order weighting 1/|k|",
+            replace(default, order_weight_power=0.0),
+            DEFAULT_METHOD,
+            HEAD_AND_SHOULDER_CROPS,
+        ),
+        (
+            "- scale normalisation",
+            replace(default, normalised_rows=0),
+            DEFAULT_METHOD,
+            HEAD_AND_SHOULDER_CROPS,
+        ),
+        (
+            "- closed outline (open instead)",
+            replace(default, contour="open"),
+            DEFAULT_METHOD,
+            HEAD_AND_SHOULDER_CROPS,
+        ),
         (
             "- relaxed gate for domains cut by the border",
             replace(default, min_height_when_cut_m=None, min_width_when_cut_m=None),
@@ -71,7 +86,9 @@ def main() -> None:
         ("paper", paper, TrainingMethod.paper(), ()),
         ("paper, all data, converge", paper, TrainingMethod("all"), ()),
     ]
-    print("| variant | silhouettes TH / TNH at 0.51 | at best | n | depth domains TH / TNH at 0.51 | at best | n |")
+    print(
+        "| variant | silhouettes TH / TNH at 0.51 | at best | n | depth domains TH / TNH at 0.51 | at best | n |"
+    )
     print("|---|---|---|---|---|---|---|")
     for name, config, method, crops in rows:
         print(f"| {name} | " + " | ".join(evaluate(config, method, crops)) + " |", flush=True)
