@@ -87,7 +87,8 @@ def main() -> None:
         ("paper, all data, converge", paper, TrainingMethod("all"), ()),
     ]
     print(
-        "| variant | silhouettes TH / TNH at 0.51 | at best | n | depth domains TH / TNH at 0.51 | at best | n |"
+        "| variant | silhouettes TH / TNH at 0.51 | at best | n "
+        "| depth domains TH / TNH at 0.51 | at best | n |"
     )
     print("|---|---|---|---|---|---|---|")
     for name, config, method, crops in rows:

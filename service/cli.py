@@ -183,7 +183,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
     )
     detect.add_argument(
-        "--pipeline", "--mode", dest="mode", choices=["default", "paper"], default="default", help="pipeline variant"
+        "--pipeline",
+        "--mode",
+        dest="mode",
+        choices=["default", "paper"],
+        default="default",
+        help="pipeline variant",
     )
     detect.add_argument("--target", help="target colour model file")
     detect.set_defaults(handler=_detect)
