@@ -203,6 +203,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.set_defaults(handler=_train)
 
+    from service.evaluation.cli import add_dataset_parser, add_evaluate_parser
+
+    add_evaluate_parser(commands)
+    add_dataset_parser(commands)
+
     _add_serve(commands)
     return parser
 
