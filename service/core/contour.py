@@ -29,19 +29,27 @@ class ContourError(ValueError):
     """A mask has no usable contour."""
 
 
+def _as_uint8(mask: np.ndarray) -> np.ndarray:
+    """A boolean or 0/1 mask as contiguous ``uint8`` without copying when possible."""
+    mask = np.ascontiguousarray(mask)
+    return mask.view(np.uint8) if mask.dtype == np.bool_ else mask.astype(np.uint8)
+
+
+def _pad(mask: np.ndarray, width: int) -> np.ndarray:
+    """``uint8`` copy of ``mask`` with ``width`` zero pixels on every side."""
+    return cv2.copyMakeBorder(_as_uint8(mask), width, width, width, width, cv2.BORDER_CONSTANT, value=0)
+
+
 def dilate(mask: np.ndarray, size: int) -> np.ndarray:
     """Binary dilation by a ``size`` x ``size`` square (§5.2); the mask keeps its shape."""
     if size <= 1:
         return mask.astype(bool, copy=True)
-    kernel = np.ones((size, size), dtype=np.uint8)
-    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
+    return cv2.dilate(_as_uint8(mask), np.ones((size, size), dtype=np.uint8)).view(bool)
 
 
 def signed_area(contour: np.ndarray) -> float:
     """Shoelace area of a closed contour; positive when clockwise on screen (y down)."""
-    x = contour[:, 0].astype(np.float64)
-    y = contour[:, 1].astype(np.float64)
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return float(cv2.contourArea(contour.reshape(-1, 1, 2).astype(np.int32), oriented=True))
 
 
 def outer_contour(mask: np.ndarray, *, simplify: bool = False) -> np.ndarray:
@@ -52,17 +60,16 @@ def outer_contour(mask: np.ndarray, *, simplify: bool = False) -> np.ndarray:
     """
     if mask.ndim != 2:
         raise ContourError(f"mask must be 2-D, got shape {mask.shape}")
-    padded = np.pad(mask.astype(np.uint8), 1)
     method = cv2.CHAIN_APPROX_SIMPLE if simplify else cv2.CHAIN_APPROX_NONE
-    contours, _ = cv2.findContours(padded, cv2.RETR_EXTERNAL, method)
+    contours, _ = cv2.findContours(_pad(mask, 1), cv2.RETR_EXTERNAL, method, offset=(-1, -1))
     if not contours:
         raise ContourError("mask is empty: no contour")
-    largest = max(contours, key=cv2.contourArea)
-    points = largest.reshape(-1, 2).astype(np.int32) - 1
-    if len(points) >= 3 and signed_area(points) < 0:
+    largest = max(contours, key=cv2.contourArea) if len(contours) > 1 else contours[0]
+    points = largest.reshape(-1, 2)
+    if len(points) >= 3 and cv2.contourArea(largest, oriented=True) < 0:
         points = points[::-1]
-    start = np.lexsort((points[:, 0], points[:, 1]))[0]
-    return np.roll(points, -start, axis=0)
+    start = int(np.argmin(points[:, 1].astype(np.int64) * (mask.shape[1] + 2) + points[:, 0]))
+    return np.concatenate([points[start:], points[:start]]).astype(np.int32, copy=False)
 
 
 def _longest_false_run(flags: np.ndarray) -> tuple[int, int]:
@@ -96,17 +103,16 @@ def shape_outline(
     if not upper_mask.any():
         raise ContourError("upper half is empty: no contour")
     margin = dilation_px + 2
-    upper = np.pad(upper_mask, margin)
-    contour = outer_contour(dilate(upper, dilation_px)) - margin
+    contour = outer_contour(dilate(_pad(upper_mask, margin), dilation_px)) - margin
     if kind == "closed":
         return contour
-    lower = np.pad(domain_mask & ~upper_mask, margin)
+    lower = _pad(domain_mask & ~upper_mask, margin)
     near_cut = dilate(lower, 2 * dilation_px + 3)
     on_cut = near_cut[contour[:, 1] + margin, contour[:, 0] + margin]
     if on_cut.all() or not on_cut.any():
         return contour
     start, length = _longest_false_run(on_cut)
-    return np.roll(contour, -start, axis=0)[:length]
+    return np.concatenate([contour[start:], contour[:start]])[:length]
 
 
 def upper_half(
