@@ -22,7 +22,7 @@ from .features import domain_shape_features
 from .floor import height_and_width_axes, remove_floor
 from .frame import Frame, FrameError
 from .gating import DomainStats, domain_stats, size_gate
-from .labelling import Labelling, label_domains
+from .labelling import Labelling, Runs, label_domains
 from .models import (
     SHAPE_FORMAT,
     TARGET_FORMAT,
@@ -48,6 +48,8 @@ class Segmentation:
     labelling: Labelling
     stats: DomainStats
     gated: np.ndarray
+    gated_runs: Runs  # the runs of the gated domains, numbered in the order of ``gated``
+    gated_labels: np.ndarray  # int32 (H, W): 1 + position in ``gated``, 0 elsewhere
 
     def box(self, index: int) -> tuple[int, int, int, int]:
         x0, y0, x1, y1 = (int(v) for v in self.stats.box[index])
@@ -55,7 +57,11 @@ class Segmentation:
 
     def domain_mask(self, index: int) -> np.ndarray:
         """Boolean mask of domain ``index`` inside its box."""
-        return self.labelling.domain_mask(int(self.stats.domain[index]), self.box(index))
+        x0, y0, x1, y1 = self.box(index)
+        position = np.flatnonzero(self.gated == index)
+        if len(position):
+            return self.gated_labels[y0 : y1 + 1, x0 : x1 + 1] == position[0] + 1
+        return self.labelling.domain_mask(int(self.stats.domain[index]), (x0, y0, x1, y1))
 
     def shape_features(
         self, index: int, mask: np.ndarray, config: DetectorConfig
@@ -102,8 +108,19 @@ def segment_frame(
     lap("labelling_ms")
     stats = domain_stats(labelling, height, across, min_pixels=config.min_pixels)
     gated = size_gate(stats, config, frame.shape)
+    gated_runs = labelling.runs.subset(stats.domain[gated])
+    gated_labels = np.zeros(frame.shape[0] * frame.shape[1], dtype=np.int32)
+    gated_labels[gated_runs.pixels] = np.repeat(gated_runs.domain + 1, gated_runs.lengths)
     lap("gating_ms")
-    return Segmentation(points=points, height=height, labelling=labelling, stats=stats, gated=gated)
+    return Segmentation(
+        points=points,
+        height=height,
+        labelling=labelling,
+        stats=stats,
+        gated=gated,
+        gated_runs=gated_runs,
+        gated_labels=gated_labels.reshape(frame.shape),
+    )
 
 
 class Detector:
@@ -190,8 +207,9 @@ class Detector:
         lap("colour_ms")
 
         target_threshold = self.target_model.threshold if self.target_model is not None else 1.0
-        gated_runs = seg.labelling.runs.subset(seg.stats.domain[seg.gated])
-        centroids = np.stack([gated_runs.sum(a) for a in (seg.points.x, seg.points.y, seg.points.z)], axis=1)
+        centroids = np.stack(
+            [seg.gated_runs.sum(a) for a in (seg.points.x, seg.points.y, seg.points.z)], axis=1
+        )
         domains = []
         for i, index in enumerate(indices):
             x0, y0, x1, y1 = boxes[i]

@@ -13,7 +13,7 @@ from .config import DetectorConfig
 from .contour import ContourError, shape_outline, upper_half
 from .fourier import p_type_descriptors
 
-__all__ = ["domain_shape_features", "outline_features", "silhouette_shape_features"]
+__all__ = ["domain_shape_features", "outline_features", "resize_mask", "silhouette_shape_features"]
 
 
 def outline_features(outline: np.ndarray, config: DetectorConfig) -> np.ndarray:
@@ -33,26 +33,13 @@ def outline_features(outline: np.ndarray, config: DetectorConfig) -> np.ndarray:
     return features
 
 
-def normalise_scale(
-    domain_mask: np.ndarray, upper: np.ndarray, rows: int
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Resize a domain and its upper half so that the upper half spans ``rows`` pixel rows.
-
-    Returns the two resized masks and the scale factor applied.  Area interpolation followed by
-    a 0.5 threshold keeps thin parts when shrinking.
-    """
-    spanned = np.flatnonzero(upper.any(axis=1))
-    scale = rows / float(spanned[-1] - spanned[0] + 1)
-    size = (
-        max(round(domain_mask.shape[1] * scale), 1),
-        max(round(domain_mask.shape[0] * scale), 1),
-    )
+def resize_mask(mask: np.ndarray, scale: float) -> np.ndarray:
+    """A boolean mask resized by ``scale``: area interpolation (linear when enlarging), then a
+    0.5 threshold, which keeps thin parts when shrinking."""
+    size = (max(round(mask.shape[1] * scale), 1), max(round(mask.shape[0] * scale), 1))
     interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
-
-    def resize(mask: np.ndarray) -> np.ndarray:
-        return cv2.resize(mask.astype(np.float32), size, interpolation=interpolation) >= 0.5
-
-    return resize(domain_mask), resize(upper), scale
+    levels = np.ascontiguousarray(mask).view(np.uint8) * np.uint8(255)
+    return cv2.resize(levels, size, interpolation=interpolation) >= 128
 
 
 def domain_shape_features(
@@ -63,13 +50,21 @@ def domain_shape_features(
     config: DetectorConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Descriptors ``(4N,)`` and outline ``(K, 2)`` (pixels of the mask) of a domain given its
-    per-pixel heights."""
+    per-pixel heights.
+
+    With ``config.normalised_rows`` the masks are first resized so that the upper half spans
+    that many rows (the outline is returned in the original pixels).
+    """
     upper = upper_half(domain_mask, height_mm, height_min, height_max)
-    if not upper.any():
+    rows = np.flatnonzero(upper.any(axis=1))
+    if len(rows) == 0:
         raise ContourError("upper half is empty: no contour")
     scale = 1.0
     if config.normalised_rows:
-        domain_mask, upper, scale = normalise_scale(domain_mask, upper, config.normalised_rows)
+        scale = config.normalised_rows / float(rows[-1] - rows[0] + 1)
+        upper = resize_mask(upper, scale)
+        # Only the open outline needs the rest of the domain (to find the cut).
+        domain_mask = resize_mask(domain_mask, scale) if config.contour == "open" else upper
     outline = shape_outline(domain_mask, upper, dilation_px=config.dilation_px, kind=config.contour)
     return outline_features(outline, config), outline / scale
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -230,11 +231,19 @@ def load_model(path: str | Path, *, expected_format: str | None = None) -> Class
     return model
 
 
+_NUMBER_LIST = re.compile(r"\[\s+([-+0-9.eE,\s]+?)\s+\]")
+
+
+def _one_row_per_line(text: str) -> str:
+    """Put every innermost list of numbers (a centre, a class list) on one line."""
+    return _NUMBER_LIST.sub(lambda match: "[" + " ".join(match.group(1).split()) + "]", text)
+
+
 def save_model(model: ClassifierModel, path: str | Path) -> None:
     """Write a model file atomically (a reader never sees a half-written file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(model.to_json(), indent=1) + "\n"
+    text = _one_row_per_line(json.dumps(model.to_json(), indent=1)) + "\n"
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
