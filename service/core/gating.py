@@ -51,7 +51,7 @@ def domain_stats(
     pixels, reduced run by run (a noisy frame has thousands of tiny domains: they cost nothing)."""
     counts = labelling.runs.pixel_counts()
     candidates = np.flatnonzero(counts >= min_pixels)
-    runs = labelling.runs.subset(candidates)
+    runs = labelling.runs if len(candidates) == labelling.n_domains else labelling.runs.subset(candidates)
     image_width = labelling.shape[1]
     first = runs.pixels[runs.starts]
     last = runs.pixels[runs.starts + runs.lengths - 1]
