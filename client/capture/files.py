@@ -1,0 +1,243 @@
+"""Replay of ordinary files: depth/colour image pairs and organized PCD clouds.
+
+Image pairs
+-----------
+A directory laid out one of two ways (colour optional, matched by name):
+
+- ``DIR/depth/NAME.png`` with ``DIR/color/NAME.*`` or ``DIR/rgb/NAME.*`` (Open3D, TUM-style);
+- ``DIR/NAME_depth*.png`` with ``DIR/NAME_rgb.*`` or ``DIR/NAME_color.*`` (``fcm-people``'s
+  fixtures and ``tools/pcd_to_png.py``);
+
+or one depth image file (its colour found by the same rules).  Depth is a 16-bit image of
+``depth_unit_mm`` millimetres per unit (1 by default; TUM's 1/5000 m is 0.2); colour must be
+registered to it (same size).  Image files carry no intrinsics: give them.  PNGs are read with
+the client's own decoder; JPEG, TIFF and others need OpenCV, imported only then.
+
+PCD
+---
+Organized ``.pcd`` clouds (one file, or a directory of them) are read by the service's own
+reader (``service.core.io``: pypcd4 + its intrinsics estimate), so PCD replay needs the full
+``fcm-people`` install; without it the source says so.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import CaptureError
+from .base import BaseSource, CameraIntrinsics, CapturedFrame, Pacer
+from .png import PngError, read_png
+
+__all__ = ["ImagePairSource", "PcdSource", "find_image_pairs"]
+
+_IMAGE_EXT = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".ppm", ".pgm", ".bmp")
+_DEPTH_SUFFIX = re.compile(r"^(?P<stem>.*?)[_-]depth(?:[_-].*)?$", re.IGNORECASE)
+
+
+def _colour_for(depth: Path) -> Path | None:
+    name = depth.stem
+    parent = depth.parent
+    candidates: list[Path] = []
+    if parent.name.lower() == "depth":
+        for sub in ("color", "colour", "rgb", "image"):
+            candidates += [parent.parent / sub / f"{name}{ext}" for ext in _IMAGE_EXT]
+    match = _DEPTH_SUFFIX.match(name)
+    if match:
+        stem = match.group("stem")
+        for tag in ("rgb", "color", "colour"):
+            candidates += [parent / f"{stem}_{tag}{ext}" for ext in _IMAGE_EXT]
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def find_image_pairs(path: str | os.PathLike[str]) -> list[tuple[Path, Path | None]]:
+    """The ``(depth, colour or None)`` files under ``path`` in name order (rules in the module doc)."""
+    root = Path(path)
+    if root.is_file():
+        return [(root, _colour_for(root))]
+    if not root.is_dir():
+        raise CaptureError(f"replay: {root} is neither a file nor a directory")
+    depth_dir = root / "depth"
+    if depth_dir.is_dir():
+        depths = sorted(p for p in depth_dir.iterdir() if p.suffix.lower() in _IMAGE_EXT)
+    else:
+        depths = sorted(
+            p for p in root.iterdir() if p.suffix.lower() in _IMAGE_EXT and _DEPTH_SUFFIX.match(p.stem)
+        )
+    if not depths:
+        raise CaptureError(
+            f"replay: no depth images in {root}",
+            "expected depth/NAME.png (+ color/NAME.*) or NAME_depth.png (+ NAME_rgb.*)",
+        )
+    return [(d, _colour_for(d)) for d in depths]
+
+
+def _read_image(path: Path) -> np.ndarray:
+    if path.suffix.lower() == ".png":
+        try:
+            return read_png(path)
+        except PngError:
+            pass  # an unusual PNG (interlaced, 1-bit ...): OpenCV may still read it
+        except OSError as exc:
+            raise CaptureError(f"replay: cannot read {path} ({exc.strerror or exc})") from None
+    try:
+        import cv2
+    except ImportError:
+        raise CaptureError(
+            f"replay: reading {path.suffix} images needs OpenCV", "pip install opencv-python-headless"
+        ) from None
+    image = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise CaptureError(f"replay: {path} is not a readable image")
+    if image.ndim == 3:
+        image = image[:, :, 2::-1] if image.shape[2] >= 3 else image[:, :, 0]
+    return np.ascontiguousarray(image)
+
+
+class ImagePairSource(BaseSource):
+    """Replay depth/colour image files (see the module docstring for the layouts).
+
+    ``intrinsics`` is required (``CameraIntrinsics`` or ``"fx,fy,cx,cy"``).  Frames have no
+    timestamp; ``fps`` paces them (None: as fast as they are read).  Frame ids are the depth
+    files' names.
+    """
+
+    name = "replay"
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        intrinsics: CameraIntrinsics | str | Any,
+        depth_unit_mm: float = 1.0,
+        color: bool = True,
+        fps: float | None = None,
+        loop: bool = False,
+        frames: int | None = None,
+    ) -> None:
+        super().__init__(frames=frames)
+        if intrinsics is None:
+            raise CaptureError(
+                f"replay: image files carry no intrinsics; give them for {path}",
+                "--intrinsics fx,fy,cx,cy (pixels)",
+            )
+        if isinstance(intrinsics, str):
+            try:
+                intrinsics = CameraIntrinsics.parse(intrinsics)
+            except ValueError as exc:
+                raise CaptureError(f"replay: {exc}") from None
+        self.intrinsics = CameraIntrinsics(*intrinsics)
+        self.path, self.depth_unit_mm, self.color, self.loop = Path(path), depth_unit_mm, color, loop
+        self.pacer = Pacer(fps=fps) if fps else None
+        self.pairs: list[tuple[Path, Path | None]] = []
+        self._next = 0
+        self._pass = 0
+
+    def _open(self) -> None:
+        self.pairs = find_image_pairs(self.path)
+
+    def _read(self) -> CapturedFrame | None:
+        if self._next >= len(self.pairs):
+            if not self.loop:
+                return None
+            self._next, self._pass = 0, self._pass + 1
+        depth_path, color_path = self.pairs[self._next]
+        self._next += 1
+        depth = _read_image(depth_path)
+        if depth.ndim != 2 or depth.dtype != np.uint16:
+            raise CaptureError(
+                f"replay: {depth_path} is a {depth.dtype} image of shape {depth.shape}; "
+                "expected a 16-bit single-channel depth image"
+            )
+        if self.depth_unit_mm != 1.0:
+            depth = np.clip(np.rint(depth * self.depth_unit_mm), 0, 65535).astype(np.uint16)
+        color = None
+        if self.color and color_path is not None:
+            color = _read_image(color_path)
+            if color.ndim == 2:
+                color = np.repeat(color[:, :, None], 3, axis=2)
+            if color.dtype != np.uint8 or color.shape[:2] != depth.shape:
+                raise CaptureError(
+                    f"replay: colour {color_path} ({color.dtype} {color.shape}) is not an 8-bit image "
+                    f"registered to the depth {depth_path} ({depth.shape})"
+                )
+        if self.pacer is not None:
+            self.pacer.wait(None)
+        frame_id = depth_path.name if not self._pass else f"{depth_path.name}@{self._pass}"
+        return CapturedFrame(depth=depth, intrinsics=self.intrinsics, color=color, frame_id=frame_id)
+
+
+class PcdSource(BaseSource):
+    """Replay organized PCD files (one file or a directory), with the service's reader.
+
+    Intrinsics are estimated from each cloud unless given.  Frame ids are the file names.
+    """
+
+    name = "replay"
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        intrinsics: CameraIntrinsics | str | Any = None,
+        fps: float | None = None,
+        loop: bool = False,
+        frames: int | None = None,
+    ) -> None:
+        super().__init__(frames=frames)
+        if isinstance(intrinsics, str):
+            try:
+                intrinsics = CameraIntrinsics.parse(intrinsics)
+            except ValueError as exc:
+                raise CaptureError(f"replay: {exc}") from None
+        self.intrinsics = intrinsics
+        self.path, self.loop = Path(path), loop
+        self.pacer = Pacer(fps=fps) if fps else None
+        self.files: list[Path] = []
+        self._io: Any = None
+        self._frame_cls: Any = None
+        self._next = 0
+        self._pass = 0
+
+    def _open(self) -> None:
+        try:
+            from service.core import frame as core_frame
+            from service.core import io as core_io
+        except ImportError as exc:
+            raise CaptureError(
+                f"replay: PCD files are read by the service's reader, which is not installed here ({exc})",
+                "install the full package (pip install fcm-people), or convert the PCD to depth/colour "
+                "PNGs with ../shared/data/tools/pcd_to_png.py and replay those",
+            ) from None
+        self._io, self._frame_cls = core_io, core_frame
+        if self.path.is_dir():
+            self.files = sorted(self.path.glob("*.pcd"))
+        elif self.path.is_file():
+            self.files = [self.path]
+        if not self.files:
+            raise CaptureError(f"replay: no .pcd files at {self.path}")
+
+    def _read(self) -> CapturedFrame | None:
+        if self._next >= len(self.files):
+            if not self.loop:
+                return None
+            self._next, self._pass = 0, self._pass + 1
+        path = self.files[self._next]
+        self._next += 1
+        given = None if self.intrinsics is None else self._frame_cls.Intrinsics(*self.intrinsics)
+        try:
+            frame = self._io.frame_from_pcd(path, intrinsics=given, frame_id=path.name)
+        except self._frame_cls.FrameError as exc:
+            raise CaptureError(f"replay: {exc}") from None
+        if self.pacer is not None:
+            self.pacer.wait(None)
+        return CapturedFrame(
+            depth=np.ascontiguousarray(frame.depth, dtype=np.uint16),
+            intrinsics=CameraIntrinsics(*frame.intrinsics.as_tuple()),
+            color=frame.color,
+            frame_id=path.name if not self._pass else f"{path.name}@{self._pass}",
+        )

@@ -1,0 +1,342 @@
+"""Send frames to the service over Zenoh and receive the results.
+
+Key expressions (``prefix`` ``fcm`` by default, ``robot`` one key chunk)::
+
+    <prefix>/<robot>/frame        this sender publishes wire frames (congestion control BLOCK)
+    <prefix>/<robot>/detections   this sender subscribes: results (or error payloads) by frame id
+    <prefix>/<robot>/detect       the service's queryable: request/reply (:meth:`ZenohSender.detect`)
+
+Publishing (:meth:`ZenohSender.send`) returns as soon as zenoh has taken the frame; its result
+arrives later on the detections key, is matched to the frame by frame id, and is handed to the
+``on_result`` callback and to the :meth:`ZenohSender.results` iterator.  The service keeps only
+the newest frame of a robot that sends faster than it detects, so some frames never get a
+result: they expire from the pending map (``stats.expired``) after ``pending_ttl_s`` seconds,
+and the map never holds more than ``max_pending`` frames.  :meth:`ZenohSender.detect` asks the
+queryable instead and waits for that frame's own answer (or raises).
+
+Notes (eclipse-zenoh 1.x)
+-------------------------
+- A process with a callback subscriber hangs at exit unless the session is closed: use the
+  sender as a context manager (or call ``close()``).
+- Frames use congestion control BLOCK so that zenoh never silently drops one of them; a
+  publication blocks at most for zenoh's ``wait_before_close`` when the link is stuck.
+- ``zenoh`` is imported when the sender opens, so HTTP-only robots never load it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from . import wire
+from ._pending import PendingFrames, ResultQueue, SenderStats
+from .capture.base import CapturedFrame
+from .errors import ClientError, ConnectionFailed, DetectError, DetectTimeout, service_error
+from .results import DetectionResult, parse_result
+
+__all__ = ["ZenohSender", "zenoh_config"]
+
+_WILDCARDS = frozenset("*$?#/")
+
+
+def zenoh_config(
+    *,
+    mode: str | None = None,
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    config_file: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> Any:
+    """A ``zenoh.Config``: the json5 file (or zenoh's defaults), then these values.
+
+    Without a file and without ``mode`` the mode is ``peer``, as for the service.
+    ``overrides`` are ``insert_json5`` pairs (key path -> JSON-serialisable value), for
+    instance ``{"scouting/multicast/enabled": False}``.
+    """
+    zenoh = _zenoh()
+    conf = zenoh.Config.from_file(str(config_file)) if config_file is not None else zenoh.Config()
+    if mode is None and config_file is None:
+        mode = "peer"
+    if mode is not None:
+        conf.insert_json5("mode", json.dumps(mode))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    for key, value in (overrides or {}).items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def _zenoh() -> Any:
+    try:
+        import zenoh
+    except ImportError:
+        raise ClientError("the Zenoh sender needs eclipse-zenoh: pip install eclipse-zenoh") from None
+    return zenoh
+
+
+class ZenohSender:
+    """Publish frames of one robot and receive their results (a context manager).
+
+    Parameters
+    ----------
+    robot : str
+        The robot id: one key chunk (no ``/`` or wildcards).
+    prefix : str
+        Key prefix, as the service's ``--key-prefix`` (``fcm``).
+    mode, connect, listen, config_file, overrides
+        Zenoh configuration (see :func:`zenoh_config`); or pass ``config`` (a ``zenoh.Config``)
+        or an open ``session`` to share (it is then not closed by the sender).
+    on_result : callable, optional
+        Called with each :class:`DetectionResult` (errors included: see ``result.error``) on
+        zenoh's thread; keep it short.
+    floor_plane, sensor_pose
+        Sent with every frame (see :func:`client.wire.encode_frame`).
+    max_pending, pending_ttl_s
+        Bounds of the pending map (frames waiting for their results).
+    max_queued : int
+        Bound of the queue behind :meth:`results` (oldest results dropped beyond it).
+    """
+
+    def __init__(
+        self,
+        robot: str,
+        *,
+        prefix: str = "fcm",
+        mode: str | None = None,
+        connect: Sequence[str] = (),
+        listen: Sequence[str] = (),
+        config_file: str | Path | None = None,
+        overrides: Mapping[str, Any] | None = None,
+        config: Any = None,
+        session: Any = None,
+        on_result: Callable[[DetectionResult], None] | None = None,
+        floor_plane: Any = None,
+        sensor_pose: Any = None,
+        max_pending: int = 64,
+        pending_ttl_s: float = 10.0,
+        max_queued: int = 64,
+    ) -> None:
+        if not robot or _WILDCARDS & set(robot):
+            raise ValueError(f"robot id must be one key chunk without '/' or wildcards, got {robot!r}")
+        if not prefix or prefix.startswith("/") or prefix.endswith("/") or set("*$?#") & set(prefix):
+            raise ValueError(f"key prefix must be key chunks without wildcards, got {prefix!r}")
+        self.robot, self.prefix = robot, prefix
+        self.frame_key = f"{prefix}/{robot}/frame"
+        self.detections_key = f"{prefix}/{robot}/detections"
+        self.detect_key = f"{prefix}/{robot}/detect"
+        self._config_args: dict[str, Any] = dict(
+            mode=mode,
+            connect=tuple(connect),
+            listen=tuple(listen),
+            config_file=config_file,
+            overrides=overrides,
+        )
+        self._config = config
+        self._session = session
+        self._own_session = session is None
+        self.on_result = on_result
+        self.floor_plane, self.sensor_pose = floor_plane, sensor_pose
+        self.stats = SenderStats()
+        self.pending = PendingFrames(self.stats, limit=max_pending, ttl_s=pending_ttl_s)
+        self._queue = ResultQueue(self.stats, max_queued)
+        self._publisher: Any = None
+        self._subscriber: Any = None
+        self._zenoh: Any = None
+        self._seq = itertools.count(1)
+        self._lock = threading.Lock()
+
+    # -- life cycle ---------------------------------------------------------------------------
+
+    def open(self) -> ZenohSender:
+        with self._lock:
+            if self._publisher is not None:
+                return self
+            zenoh = self._zenoh = _zenoh()
+            try:
+                if self._session is None:
+                    self._session = zenoh.open(self._config or zenoh_config(**self._config_args))
+                self._subscriber = self._session.declare_subscriber(self.detections_key, self._on_sample)
+                self._publisher = self._session.declare_publisher(
+                    self.frame_key, congestion_control=zenoh.CongestionControl.BLOCK
+                )
+            except zenoh.ZError as exc:
+                self._close_locked()
+                raise ConnectionFailed(f"zenoh: cannot open the session ({exc})") from None
+        return self
+
+    def close(self) -> None:
+        with self._lock:
+            self._close_locked()
+
+    def _close_locked(self) -> None:
+        for entity in (self._publisher, self._subscriber):
+            if entity is not None:
+                try:
+                    entity.undeclare()
+                except Exception:
+                    pass
+        self._publisher = self._subscriber = None
+        if self._session is not None and self._own_session:
+            session, self._session = self._session, None
+            session.close()
+
+    def __enter__(self) -> ZenohSender:
+        return self.open()
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def wait_for_service(self, timeout: float = 10.0) -> bool:
+        """Wait until the service's frame subscriber is matched (True), or ``timeout`` (False).
+
+        Frames published before that are lost: call this once after opening.
+        """
+        self.open()
+        matched = threading.Event()
+
+        def on_status(status: Any) -> None:
+            if status.matching:
+                matched.set()
+
+        listener = self._publisher.declare_matching_listener(on_status)
+        try:
+            status = self._publisher.matching_status
+            return bool(status if isinstance(status, bool) else status.matching) or matched.wait(timeout)
+        finally:
+            listener.undeclare()
+
+    # -- sending --------------------------------------------------------------------------------
+
+    def _payload(self, frame: CapturedFrame | bytes, frame_id: str | None) -> tuple[bytes, str]:
+        if isinstance(frame, (bytes, bytearray, memoryview)):
+            payload = bytes(frame)
+            return payload, frame_id if frame_id is not None else wire.decode_frame(payload).frame_id
+        fid = frame_id if frame_id is not None else (frame.frame_id or f"{self.robot}-{next(self._seq)}")
+        payload = frame.to_wire(frame_id=fid, floor_plane=self.floor_plane, sensor_pose=self.sensor_pose)
+        return payload, fid
+
+    def send(self, frame: CapturedFrame | bytes, *, frame_id: str | None = None) -> str:
+        """Publish one frame (or wire bytes); returns its frame id.  Its result comes later.
+
+        A frame without an id gets ``<robot>-<n>``.
+        """
+        self.open()
+        payload, fid = self._payload(frame, frame_id)
+        self.pending.add(fid)
+        try:
+            self._publisher.put(payload)
+        except self._zenoh.ZError as exc:
+            raise ConnectionFailed(f"zenoh: publishing frame {fid!r} failed ({exc})") from None
+        self.stats.sent += 1
+        return fid
+
+    def wait_result(self, frame_id: str, timeout: float = 10.0) -> DetectionResult:
+        """Wait for the published result of a frame sent with :meth:`send`.
+
+        Raises
+        ------
+        DetectTimeout
+            If it does not arrive within ``timeout`` (the service may have dropped the frame
+            for a newer one of this robot), or the frame is no longer pending.
+        """
+        entry = self.pending.waiter(frame_id)
+        if entry is None:
+            raise DetectTimeout(f"frame {frame_id!r} is not pending (its result came already, or it expired)")
+        if not entry.event.wait(timeout):
+            raise DetectTimeout(f"no result for frame {frame_id!r} within {timeout} s")
+        assert entry.result is not None
+        return entry.result
+
+    def send_and_wait(self, frame: CapturedFrame | bytes, *, timeout: float = 10.0) -> DetectionResult:
+        """:meth:`send`, then :meth:`wait_result` (the error of an error payload is raised)."""
+        self.open()
+        payload, fid = self._payload(frame, None)
+        self.pending.add(fid)
+        entry = self.pending.waiter(fid)
+        self._publisher.put(payload)
+        self.stats.sent += 1
+        assert entry is not None
+        if not entry.event.wait(timeout):
+            raise DetectTimeout(f"no result for frame {fid!r} within {timeout} s")
+        assert entry.result is not None
+        return entry.result.raise_for_error()
+
+    def detect(
+        self, frame: CapturedFrame | bytes, *, frame_id: str | None = None, timeout: float = 10.0
+    ) -> DetectionResult:
+        """Request/reply through the service's queryable: this frame's result, or an exception.
+
+        Raises
+        ------
+        ServiceError
+            ``RequestRejected`` (bad frame ...), ``ServiceBusy`` (query backlog full) ...
+        DetectTimeout
+            If no service answered within ``timeout``.
+        """
+        self.open()
+        payload, fid = self._payload(frame, frame_id)
+        start = time.perf_counter()
+        try:
+            replies = list(self._session.get(self.detect_key, payload=payload, timeout=timeout))
+        except self._zenoh.ZError as exc:
+            raise ConnectionFailed(f"zenoh: query for frame {fid!r} failed ({exc})") from None
+        latency = (time.perf_counter() - start) * 1000.0
+        self.stats.sent += 1
+        if not replies:
+            raise DetectTimeout(f"no service answered {self.detect_key} within {timeout} s")
+        reply = replies[0]
+        if reply.ok is not None:
+            result = parse_result(wire.decode_result(reply.ok.payload.to_bytes()), latency_ms=latency)
+        else:
+            text = reply.err.payload.to_bytes()
+            try:
+                value = wire.decode_result(text)
+            except wire.WireError:
+                raise DetectTimeout(f"zenoh: query failed: {text.decode('utf-8', 'replace')}") from None
+            result = parse_result(value, latency_ms=latency)
+            if result.error is None:  # a reply_err that is not an error payload
+                raise service_error("unknown", str(value), frame_id=fid)
+        self._count(result)
+        self.stats.latencies_ms.append(latency)
+        return result.raise_for_error()
+
+    # -- receiving ------------------------------------------------------------------------------
+
+    def _count(self, result: DetectionResult) -> None:
+        if result.error is None:
+            self.stats.results += 1
+        else:
+            self.stats.errors += 1
+
+    def _on_sample(self, sample: Any) -> None:
+        try:
+            value = wire.decode_result(sample.payload.to_bytes())
+            frame_id = value.get("frame_id")
+            result = self.pending.resolve(
+                "" if frame_id is None else str(frame_id),
+                lambda latency: parse_result(value, latency_ms=latency),
+            )
+        except (wire.WireError, DetectError):
+            self.stats.errors += 1
+            return
+        self._count(result)
+        self._queue.put(result)
+        if self.on_result is not None:
+            try:
+                self.on_result(result)
+            except Exception:  # a failing callback must not kill zenoh's thread
+                pass
+
+    def results(self, timeout: float | None = None) -> Iterator[DetectionResult]:
+        """Results (and error results) as they arrive; ends after ``timeout`` s without one."""
+        return self._queue.iterate(timeout)
