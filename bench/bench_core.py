@@ -148,6 +148,25 @@ def level_ground(frame: Frame) -> FloorPlane:
     return FloorPlane(0.0, -1.0, 0.0, max(lowest_m, 0.1) + 0.02)
 
 
+def pcl_people_command(pcd: Path, ground: FloorPlane, frame: Frame, runs: int, warmup: int = 2) -> list[str]:
+    """The command line of the PCL people-detector program on one PCD file."""
+    k = frame.intrinsics
+    return [
+        str(PCL_BINARY),
+        str(pcd),
+        "--svm",
+        str(PCL_SVM),
+        "--ground",
+        ",".join(f"{v:.6f}" for v in ground.as_tuple()),
+        "--intrinsics",
+        f"{k.fx},{k.fy},{k.cx},{k.cy}",
+        "--runs",
+        str(runs),
+        "--warmup",
+        str(warmup),
+    ]
+
+
 def write_pcd(frame: Frame, path: Path) -> None:
     """An organized binary PCD (x y z rgb, metres, NaN where no reading) of ``frame``."""
     points = backproject(frame.depth, frame.intrinsics)
@@ -302,19 +321,7 @@ def bench_pcl(items: list[BenchFrame], ours: dict[str, Figures], detector: Detec
             if pcd is None:
                 pcd = Path(scratch) / "frame.pcd"
                 write_pcd(frame, pcd)
-            k = frame.intrinsics
-            command = [
-                str(PCL_BINARY),
-                str(pcd),
-                "--svm",
-                str(PCL_SVM),
-                "--ground",
-                ",".join(f"{v:.6f}" for v in ground.as_tuple()),
-                "--intrinsics",
-                f"{k.fx},{k.fy},{k.cx},{k.cy}",
-                "--runs",
-                str(runs),
-            ]
+            command = pcl_people_command(pcd, ground, frame, runs)
             done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
             if done.returncode != 0:
                 print(f"  {item.name}: pcl_people failed: {done.stderr.strip()[-300:]}")

@@ -56,7 +56,7 @@ cv2.setNumThreads(1)
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from bench_core import PCL_BINARY, PCL_SVM, level_ground, write_pcd  # noqa: E402
+from bench_core import PCL_BINARY, PCL_SVM, level_ground, pcl_people_command, write_pcd  # noqa: E402
 
 from service.core.frame import Frame  # noqa: E402
 from service.core.loading import load_detector  # noqa: E402
@@ -201,21 +201,7 @@ def run_pcl(frames: list[tuple[LabelledFrame, Frame]], scratch: Path, runs: int)
             assumed += 1
         pcd = scratch / "frame.pcd"
         write_pcd(frame, pcd)
-        k = frame.intrinsics
-        command = [
-            str(PCL_BINARY),
-            str(pcd),
-            "--svm",
-            str(PCL_SVM),
-            "--ground",
-            ",".join(f"{v:.6f}" for v in ground.as_tuple()),
-            "--intrinsics",
-            f"{k.fx},{k.fy},{k.cx},{k.cy}",
-            "--runs",
-            str(runs),
-            "--warmup",
-            "1",
-        ]
+        command = pcl_people_command(pcd, ground, frame, runs, warmup=1)
         done = subprocess.run(
             command, capture_output=True, text=True, check=False, env=dict(os.environ, OMP_NUM_THREADS="1")
         )
