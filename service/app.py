@@ -2,8 +2,10 @@
 
 ``create_app(settings)`` builds the app without loading anything; its lifespan then
 
-1. loads the detector once (``load_detector``; a bad model file stops the start-up with the
-   model's own message),
+1. loads the detector once (``load_detector``, with every target profile of
+   ``<models>/targets/``; a bad model file stops the start-up with the model's own message) and
+   the target registry (``service.targets.TargetRegistry``), which replaces ``state.detector``
+   (and the Zenoh front end's) each time a target is enrolled or deleted,
 2. starts the Zenoh front end (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is
    off: it is imported only then, so an HTTP-only service never imports zenoh,
 3. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
@@ -76,7 +78,16 @@ def configure_logging(level: str = "INFO", fmt: str = "text") -> None:
 def _load_detector(settings: Settings) -> Detector:
     from service.core.loading import load_detector
 
-    return load_detector(settings.models_dir, mode=settings.mode, target=settings.target)
+    detector = load_detector(settings.models_dir, mode=settings.mode, target=settings.target)
+    detector.colour_lut  # noqa: B018  build the colour table now, not at the first enrolment
+    return detector
+
+
+def _load_targets(settings: Settings, detector: Detector) -> Any:
+    from service.core.loading import default_models_dir
+    from service.targets import TargetRegistry
+
+    return TargetRegistry.for_models_dir(detector, settings.models_dir or default_models_dir())
 
 
 def _start_zenoh(state: ServiceState) -> Any:
@@ -90,7 +101,7 @@ def _start_zenoh(state: ServiceState) -> Any:
             "(FCM_PEOPLE_ZENOH_ENABLED=false) for HTTP only"
         ) from None
     assert state.detector is not None
-    front = ZenohFront(state.detector, state.settings, state.metrics)
+    front = ZenohFront(state.detector, state.settings, state.metrics, targets=state.targets)
     front.start()
     return front
 
@@ -101,13 +112,15 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings = state.settings
     start = time.perf_counter()
     detector = await asyncio.to_thread(_load_detector, settings)
+    state.targets = await asyncio.to_thread(_load_targets, settings, detector)
+    state.targets.add_listener(lambda new: setattr(state, "detector", new))
     state.detector = detector
     state.pool = DetectionPool(settings.workers, settings.max_inflight)
     log.info(
-        "models loaded in %.0f ms (mode %s, target %s)",
+        "models loaded in %.0f ms (mode %s, targets: %s)",
         (time.perf_counter() - start) * 1000.0,
         settings.mode,
-        "yes" if detector.target_model is not None else "none",
+        ", ".join(detector.targets) or "none",
     )
     try:
         if settings.zenoh_enabled:
@@ -119,7 +132,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if state.zenoh is not None:
             await asyncio.to_thread(state.zenoh.close)
             state.zenoh = None
-        pool, state.pool, state.detector = state.pool, None, None
+        pool, state.pool, state.detector, state.targets = state.pool, None, None, None
         await asyncio.to_thread(pool.shutdown)
         log.info("stopped")
 

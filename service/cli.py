@@ -4,6 +4,8 @@
         [--floor-plane a,b,c,d | --sensor-height H [--pitch P] [--roll R]] --json [--overlay out.png]
     fcm-people detect FRAME.pcd [...]
     fcm-people train [--data DIR] [--out models/] [--seed 0]
+    fcm-people enrol NAME --depth D.png --color C.png --mask M.png [--depth ... --color ... --mask ...] \
+        --intrinsics fx,fy,cx,cy [--floor-plane ... | --sensor-height H] [--negative-depth ...] [--models DIR]
     fcm-people serve [--host 127.0.0.1] [--port 8000] [--mode peer|client|router] [--connect E]
         [--listen E] [--config ZENOH.json5] [--no-zenoh] [--models DIR] ...   (flags override FCM_PEOPLE_*)
 """
@@ -78,6 +80,110 @@ def _detect(args: argparse.Namespace) -> int:
         total = detection.timings["total_ms"]
         print(f"{len(detection.domains)} gated domains of {detection.n_domains}; {total:.1f} ms")
     return 0
+
+
+def _enrol(args: argparse.Namespace) -> int:
+    from service.core.io import frame_from_files
+    from service.core.loading import default_models_dir, load_detector
+    from service.targets import (
+        EnrolmentError,
+        Example,
+        TargetRegistry,
+        check_name,
+        decode_mask,
+        enrolment_to_dict,
+    )
+
+    try:
+        check_name(args.name)
+        floor = _floor_from_args(args)
+        intrinsics = Intrinsics.parse(args.intrinsics)
+        examples: list[Example] = []
+        for role, prefix in (("positive", ""), ("negative", "negative_")):
+            depths = getattr(args, f"{prefix}depth") or []
+            colours = getattr(args, f"{prefix}color") or []
+            masks = getattr(args, f"{prefix}mask") or []
+            ids = getattr(args, f"{prefix}domain_id") or []
+            flag = prefix.replace("_", "-")
+            if role == "positive" and not depths:
+                raise EnrolmentError("give at least one example: --depth D.png --color C.png --mask M.png")
+            if len(colours) != len(depths) or (masks and ids) or len(masks or ids) != len(depths):
+                raise EnrolmentError(
+                    f"--{flag}depth, --{flag}color and --{flag}mask (or --{flag}domain-id) must be given "
+                    f"the same number of times, the i-th of each forming example i; got {len(depths)}, "
+                    f"{len(colours)}, "
+                    f"{len(masks)} and {len(ids)}"
+                )
+            for i, (depth, colour) in enumerate(zip(depths, colours, strict=True)):
+                frame = frame_from_files(
+                    depth, colour, intrinsics=intrinsics, floor=floor, frame_id=Path(depth).name
+                )
+                mask = decode_mask(Path(masks[i]).read_bytes(), masks[i]) if masks else None
+                examples.append(Example(frame, mask, None if masks else ids[i], role))  # type: ignore[arg-type]
+        detector = load_detector(args.models, mode=args.mode)
+        models_dir = Path(args.models) if args.models else default_models_dir()
+        registry = TargetRegistry.for_models_dir(detector, models_dir)
+        result = registry.enrol(args.name, examples, threshold=args.threshold, command="fcm-people enrol")
+    except EnrolmentError as exc:
+        raise ValueError(str(exc)) from None
+    if args.json:
+        print(json.dumps(enrolment_to_dict(result)))
+        return 0
+    counts = result.model.provenance["counts"]
+    print(
+        f"target {args.name} {'replaced' if result.replaced else 'enrolled'}: "
+        f"{counts['positives']} positive(s), "
+        f"negatives {counts['negatives']}; threshold {result.model.threshold}; "
+        f"{result.timings['total_ms']:.1f} ms -> {registry.path(args.name)}"
+    )
+    for record in result.model.provenance["examples"]:
+        print(
+            f"  {record['role']} {record['frame_id']}: domain {record['domain_id']} "
+            f"({record['domain_pixels']} px, human {record['human']:.3f})"
+        )
+    for warning in result.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    return 0
+
+
+def _add_enrol(commands: argparse._SubParsersAction) -> None:
+    enrol = commands.add_parser(
+        "enrol",
+        help="learn a target person's clothes from examples and save the profile",
+        description="Learn target NAME from examples: the i-th --depth, --color and --mask (or --domain-id) "
+        "form example i; the profile is written to MODELS/targets/NAME.json and a running service "
+        "loads it at its next start (enrol over HTTP or Zenoh to change a running one).",
+    )
+    enrol.add_argument("name", help="target name, [a-z0-9_-]{1,64}")
+    enrol.add_argument("--depth", action="append", help="16-bit depth image, mm (repeat per example)")
+    enrol.add_argument("--color", action="append", help="colour image registered to the depth (repeat)")
+    enrol.add_argument("--mask", action="append", help="mask image, nonzero = the target person (repeat)")
+    enrol.add_argument(
+        "--domain-id", type=int, action="append", help="instead of --mask: the person's domain id"
+    )
+    enrol.add_argument("--negative-depth", action="append", help="negative example depth (repeat)")
+    enrol.add_argument("--negative-color", action="append", help="negative example colour (repeat)")
+    enrol.add_argument("--negative-mask", action="append", help="negative example mask (repeat)")
+    enrol.add_argument("--negative-domain-id", type=int, action="append", help="negative example domain id")
+    enrol.add_argument("--intrinsics", required=True, help="fx,fy,cx,cy in pixels")
+    enrol.add_argument("--floor-plane", help="a,b,c,d of the floor plane in the camera frame, metres")
+    enrol.add_argument("--sensor-height", type=float, help="camera height above the floor, metres")
+    enrol.add_argument("--pitch", type=float, default=0.0, help="camera pitch, degrees (down is positive)")
+    enrol.add_argument("--roll", type=float, default=0.0, help="camera roll, degrees")
+    enrol.add_argument("--threshold", type=float, default=0.65, help="decision threshold (default 0.65)")
+    enrol.add_argument(
+        "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
+    )
+    enrol.add_argument(
+        "--pipeline",
+        "--mode",
+        dest="mode",
+        choices=["default", "paper"],
+        default="default",
+        help="pipeline variant",
+    )
+    enrol.add_argument("--json", action="store_true", help="print the enrolment as JSON")
+    enrol.set_defaults(handler=_enrol)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -207,6 +313,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_evaluate_parser(commands)
     add_dataset_parser(commands)
+
+    from client.cli import add_client_parsers
+
+    add_client_parsers(commands)
+    _add_enrol(commands)
 
     _add_serve(commands)
     return parser

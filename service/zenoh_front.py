@@ -10,10 +10,20 @@ key                               who                         payload
 ``<prefix>/<robot>/detections``   service puts (BLOCK)        JSON result, or the error payload
 ``<prefix>/<robot>/detect``       service queryable           query: wire frame; reply: JSON
                                                               result, or ``reply_err`` + error
+``<prefix>/targets/<name>/enrol``  service queryable          query: enrolment payload
+                                                              (``service.targets.encode_enrolment``:
+                                                              ``FCME`` header + wire frames +
+                                                              masks); reply: JSON enrolment, or
+                                                              ``reply_err`` + error
+``<prefix>/targets/<name>/delete`` service queryable          no payload; reply ``{"deleted"}``
 ================================  ==========================  ===================================
 
-One subscriber on ``<prefix>/*/frame`` serves every robot and one queryable on
-``<prefix>/*/detect`` answers request/reply.
+One subscriber on ``<prefix>/*/frame`` serves every robot, one queryable on
+``<prefix>/*/detect`` answers request/reply and one on ``<prefix>/targets/*/*`` enrols and
+deletes targets (when the front end is given a ``TargetRegistry``).  An enrolment payload is
+limited to ``max_frame_bytes`` in all, as an HTTP body is; its frames go through the same
+checks as ``/v1/detect``'s.  The registry publishes each new detector to the front end
+(``set_detector``): the next frame is detected with the new target set.
 
 Concurrency
 -----------
@@ -38,7 +48,9 @@ an unexpected exception is logged with its traceback and counted as ``internal``
 codes (also the metrics' ``reason``), shared with HTTP where they mean the same:
 ``bad_frame`` (undecodable wire bytes or an invalid frame), ``payload_too_large``,
 ``bad_request`` (a query without payload, or on a wildcard key), ``busy`` (query backlog
-full), ``too_many_robots``, ``not_ready`` (shutting down) and ``internal``.
+full), ``too_many_robots``, ``not_ready`` (shutting down) and ``internal``; enrolment adds
+``bad_name``, ``bad_example`` (empty mask, no such domain, no colour), ``not_found`` and
+``conflict``.
 
 Notes
 -----
@@ -74,7 +86,7 @@ from client import wire
 from service.core.detector import Detector
 from service.core.frame import FrameError
 from service.core.results import detection_to_dict
-from service.frames import wire_to_frame
+from service.frames import FrameTooLarge, frame_from_wire, wire_to_frame
 
 __all__ = [
     "LatestFrameSlots",
@@ -356,17 +368,26 @@ class ZenohFront:
         Zenoh mode, endpoints, config file, key prefix and limits.
     metrics : ServiceMetrics, optional
         ``frame_received``, ``frame_dropped``, ``error`` and ``result_published`` are called.
+    targets : service.targets.TargetRegistry, optional
+        Enables the enrolment queryable; the front end subscribes to its detector changes.
 
     Use ``start()`` then ``close()`` (or ``with ZenohFront(...) as front:``).
     """
 
-    def __init__(self, detector: Detector, settings: Any, metrics: _Metrics | None = None) -> None:
+    def __init__(
+        self, detector: Detector, settings: Any, metrics: _Metrics | None = None, *, targets: Any = None
+    ) -> None:
         self.detector = detector
         self.options = ZenohOptions.from_settings(settings)
         self.metrics = metrics
+        self.targets = targets
         prefix = self.options.prefix
         self.frames_key = f"{prefix}/*/frame"
         self.detect_key = f"{prefix}/*/detect"
+        self.targets_key = f"{prefix}/targets/*/*"
+        self._targets_queryable: Any = None
+        if targets is not None:
+            targets.add_listener(self.set_detector)
         self.stats = FrontStats()
         self._stats_lock = threading.Lock()
         self._slots = LatestFrameSlots(self.options.max_robots)
@@ -378,6 +399,11 @@ class ZenohFront:
         self._lock = threading.Lock()
         self._started = False
         self._closing = threading.Event()
+
+    def set_detector(self, detector: Detector) -> None:
+        """Use ``detector`` from the next frame on (one reference swap; frames in flight finish
+        with the one they started with)."""
+        self.detector = detector
 
     # -- keys --------------------------------------------------------------------------------
 
@@ -432,6 +458,8 @@ class ZenohFront:
                     self._spawn(self._query_worker, f"zenoh-queries-{i}")
                 self._subscriber = session.declare_subscriber(self.frames_key, self._on_sample)
                 self._queryable = session.declare_queryable(self.detect_key, self._on_query)
+                if self.targets is not None:
+                    self._targets_queryable = session.declare_queryable(self.targets_key, self._on_query)
             except BaseException:
                 self._shutdown(timeout=5.0)
                 raise
@@ -470,13 +498,13 @@ class ZenohFront:
     def _shutdown(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout
         self._closing.set()
-        for entity in (self._subscriber, self._queryable):
+        for entity in (self._subscriber, self._queryable, self._targets_queryable):
             if entity is not None:
                 try:
                     entity.undeclare()
                 except Exception:  # the session may already be gone
                     log.debug("undeclare failed", exc_info=True)
-        self._subscriber = self._queryable = None
+        self._subscriber = self._queryable = self._targets_queryable = None
         discarded = self._slots.close()
         self._fail_pending_queries()
         for _ in range(self.options.query_workers):
@@ -606,7 +634,7 @@ class ZenohFront:
         try:
             frame = wire_to_frame(wire_frame)
             decode_ms = (time.perf_counter() - start) * 1000.0
-            detection = self.detector.detect(frame)
+            detection = self.detector.detect(frame)  # read once: an enrolment may swap it
         except FrameError as exc:
             raise _Rejected("bad_frame", str(exc), frame_id) from None
         return wire.encode_result(detection_to_dict(detection)), {**detection.timings, "decode_ms": decode_ms}
@@ -657,6 +685,17 @@ class ZenohFront:
                 if query is not None:
                     _reply_err(query, _Rejected("not_ready", "the service is shutting down"))
                 return
+            target = self._target_of(query.key_expr)
+            if target is not None:
+                try:
+                    self._answer_target(query, *target)
+                except Exception:
+                    log.exception("zenoh targets query: unexpected error", extra={"target": target[0]})
+                    self._count_error("_targets", "internal")
+                    _reply_err(query, _Rejected("internal", "internal error; see the service log"))
+                finally:
+                    _drop(query)
+                continue
             robot = self._robot_of(query.key_expr, "detect")
             try:
                 self._answer(query, robot)
@@ -706,6 +745,72 @@ class ZenohFront:
         self._count("queries_answered")
         if self.metrics is not None:
             self.metrics.result_published(robot, timings)
+
+    def _target_of(self, key_expr: Any) -> tuple[str, str] | None:
+        """``(name, action)`` of ``<prefix>/targets/<name>/<action>``, or None for another key."""
+        key = str(key_expr)
+        head = f"{self.options.prefix}/targets/"
+        if not key.startswith(head):
+            return None
+        parts = key[len(head) :].split("/")
+        return (parts[0], parts[1]) if len(parts) == 2 else None
+
+    def _answer_target(self, query: zenoh.Query, name: str, action: str) -> None:
+        from service.targets import EnrolmentError, decode_enrolment, enrolment_to_dict
+
+        opts = self.options
+        try:
+            if self.targets is None or action not in ("enrol", "delete"):
+                raise _Rejected(
+                    "bad_request",
+                    f"expected {opts.prefix}/targets/<name>/enrol or .../delete, got {query.key_expr}",
+                )
+            if action == "delete":
+                self.targets.delete(name)
+                reply = json.dumps({"deleted": name}).encode()
+            else:
+                payload = query.payload
+                if payload is None:
+                    raise _Rejected("bad_request", "the query carries no payload: send an enrolment payload")
+                if len(payload) > opts.max_frame_bytes:
+                    raise _Rejected(
+                        "payload_too_large",
+                        f"enrolment of {len(payload)} bytes exceeds the limit of "
+                        f"{opts.max_frame_bytes} bytes",
+                    )
+
+                def decode(data: bytes) -> Any:
+                    return frame_from_wire(
+                        data, max_bytes=opts.max_frame_bytes, max_pixels=opts.max_frame_pixels
+                    )
+
+                examples, threshold = decode_enrolment(payload.to_bytes(), decode)
+                result = self.targets.enrol(
+                    name,
+                    examples,
+                    threshold=0.65 if threshold is None else threshold,
+                    command=f"zenoh {opts.prefix}/targets/{name}/enrol",
+                )
+                reply = json.dumps(enrolment_to_dict(result)).encode()
+        except EnrolmentError as exc:
+            self._reject_target(query, _Rejected(exc.code, str(exc)))
+            return
+        except FrameTooLarge as exc:
+            self._reject_target(query, _Rejected("payload_too_large", str(exc)))
+            return
+        except FrameError as exc:
+            self._reject_target(query, _Rejected("bad_frame", str(exc)))
+            return
+        except _Rejected as rejected:
+            self._reject_target(query, rejected)
+            return
+        query.reply(str(query.key_expr), reply, encoding=_JSON)
+        self._count("queries_answered")
+
+    def _reject_target(self, query: zenoh.Query, rejected: _Rejected) -> None:
+        self._count_error("_targets", rejected.code)
+        log.warning("rejected targets query %s: %s: %s", query.key_expr, rejected.code, rejected.message)
+        _reply_err(query, rejected)
 
     def _fail_pending_queries(self) -> None:
         while True:

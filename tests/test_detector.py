@@ -78,6 +78,8 @@ def test_result_fields_and_json(detector: Detector, person_frame: Frame) -> None
             "is_human",
             "target",
             "is_target",
+            "target_name",
+            "targets",
         }
         x0, y0, x1, y1 = domain["bbox"]
         contour = np.array(domain["contour"])

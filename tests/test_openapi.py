@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -15,10 +17,20 @@ from servers import ThreadServer
 from service.app import create_app
 from service.settings import Settings
 
+REPO = Path(__file__).resolve().parents[1]
+
 
 @pytest.fixture(scope="module")
-def server() -> Iterator[ThreadServer]:
-    app = create_app(Settings(zenoh_enabled=False, max_body_bytes=2 * 1024 * 1024, max_frame_pixels=1 << 20))
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ThreadServer]:
+    # a copy of the models: schemathesis POSTs and DELETEs /v1/targets/{name}
+    models = tmp_path_factory.mktemp("models")
+    for path in (REPO / "models").glob("*.json"):
+        shutil.copy(path, models / path.name)
+    app = create_app(
+        Settings(
+            zenoh_enabled=False, models_dir=models, max_body_bytes=2 * 1024 * 1024, max_frame_pixels=1 << 20
+        )
+    )
     with ThreadServer(app) as running:
         yield running
 
@@ -33,7 +45,15 @@ def _ref_name(content: dict[str, Any]) -> str:
 
 
 def test_every_operation_is_documented(schema: dict[str, Any]) -> None:
-    assert set(schema["paths"]) == {"/healthz", "/readyz", "/metrics", "/v1/models", "/v1/detect"}
+    assert set(schema["paths"]) == {
+        "/healthz",
+        "/readyz",
+        "/metrics",
+        "/v1/models",
+        "/v1/detect",
+        "/v1/targets",
+        "/v1/targets/{name}",
+    }
 
 
 def test_detect_documents_both_media_types(schema: dict[str, Any]) -> None:
@@ -81,7 +101,7 @@ CHECKS = [
 def test_schemathesis_finds_no_server_error_and_no_schema_violation(server: ThreadServer) -> None:
     api = schemathesis.openapi.from_url(f"{server.url}/openapi.json")
     operations = [result.ok() for result in api.get_all_operations()]
-    assert len(operations) == 5
+    assert len(operations) == 9
     for operation in operations:
         examples = 30 if operation.method.upper() == "POST" else 5
 

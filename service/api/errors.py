@@ -38,6 +38,7 @@ CODES = {
     404: "not_found",
     405: "method_not_allowed",
     408: "request_timeout",
+    409: "conflict",
     413: "payload_too_large",
     415: "unsupported_media_type",
     422: "validation_error",
@@ -47,10 +48,13 @@ CODES = {
 
 _DESCRIPTIONS = {
     400: "The frame or a form field is malformed (code bad_frame or bad_request); the message says how.",
+    404: "No such target (code not_found).",
     408: "The body did not arrive within body_timeout_s.",
+    409: "The target comes from a fixed model file and cannot be changed at run time (code conflict).",
     413: "The body exceeds max_body_bytes or the frame exceeds max_frame_pixels.",
     415: "Content-Type is neither multipart/form-data nor application/octet-stream.",
-    422: "A query parameter is invalid.",
+    422: "A query parameter is invalid (validation_error), or an enrolment example is unusable "
+    "(bad_example: empty mask, no such domain, no colour, mask overlapping no domain).",
     503: "Not ready (code not_ready), or every detection place is taken (code busy; see Retry-After).",
 }
 

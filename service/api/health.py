@@ -31,9 +31,7 @@ async def readyz(state: State) -> Ready:
     reason = state.readiness()
     if reason is not None or state.detector is None:
         raise ApiError(503, "not_ready", f"not ready: {reason}", headers={"Retry-After": "1"})
-    names = [state.detector.shape_model.name]
-    if state.detector.target_model is not None:
-        names.append(state.detector.target_model.name)
+    names = [state.detector.shape_model.name, *sorted(state.detector.targets)]
     return Ready(models=names, zenoh="up" if state.settings.zenoh_enabled else "disabled")
 
 

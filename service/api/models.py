@@ -1,4 +1,5 @@
-"""The loaded models: feature spec, threshold and provenance of each."""
+"""The loaded models: feature spec, threshold and provenance of each (the shape model, then every
+target by name)."""
 
 from __future__ import annotations
 
@@ -39,6 +40,5 @@ def _info(role: str, model: ClassifierModel) -> ModelInfo:
 )
 async def list_models(state: State, detector: ReadyDetector) -> ModelsResponse:
     models = [_info("shape", detector.shape_model)]
-    if detector.target_model is not None:
-        models.append(_info("target", detector.target_model))
+    models += [_info("target", detector.targets[name]) for name in sorted(detector.targets)]
     return ModelsResponse(mode=state.settings.mode, models=models)

@@ -7,7 +7,18 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-__all__ = ["DetectResponse", "DomainResult", "Health", "ModelInfo", "ModelsResponse", "Ready"]
+__all__ = [
+    "DetectResponse",
+    "DomainResult",
+    "EnrolResponse",
+    "Health",
+    "ModelInfo",
+    "ModelsResponse",
+    "Ready",
+    "TargetInfo",
+    "TargetMembership",
+    "TargetsResponse",
+]
 
 
 class Health(BaseModel):
@@ -37,6 +48,11 @@ class ModelsResponse(BaseModel):
     models: list[ModelInfo]
 
 
+class TargetMembership(BaseModel):
+    membership: float = Field(ge=0, le=1, description="eq 8 membership to the target's clothes")
+    is_target: bool = Field(description="membership >= the target's threshold")
+
+
 class DomainResult(BaseModel):
     id: int
     bbox: list[int] = Field(description="[x0, y0, x1, y1], inclusive pixels", min_length=4, max_length=4)
@@ -47,11 +63,43 @@ class DomainResult(BaseModel):
     pixel_count: int
     human: float = Field(ge=0, le=1, description="membership to the human cluster")
     is_human: bool
-    target: float | None = Field(None, description="membership to the target's clothes (colour frames)")
-    is_target: bool | None = None
+    target: float | None = Field(
+        None, description="membership to the best-matching target's clothes (human domains of colour frames)"
+    )
+    is_target: bool | None = Field(None, description="the best-matching target's decision")
+    target_name: str | None = Field(None, description="the best-matching target (largest membership)")
+    targets: dict[str, TargetMembership] = Field(
+        default_factory=dict,
+        description="every loaded target's membership and decision; {} when not scored "
+        "(no colour, not human, no target)",
+    )
 
 
 class DetectResponse(BaseModel):
     frame_id: str
     domains: list[DomainResult]
     timings: dict[str, float] = Field(description="milliseconds per stage, with total_ms")
+
+
+class TargetInfo(BaseModel):
+    name: str = Field(description="[a-z0-9_-]{1,64}")
+    threshold: float
+    fuzziness: float
+    fixed: bool = Field(description="loaded from a fixed model file (--target), not enrolled: read-only")
+    n_positives: int | None = Field(None, description="positive examples it was learned from")
+    negatives: dict[str, int] = Field(
+        default_factory=dict, description="negatives by source: given, same_frame_humans, generic"
+    )
+    date: str | None = Field(None, description="when it was trained (UTC)")
+    provenance: dict[str, Any] = Field(description="examples (frame id, domain, pixel counts), training")
+
+
+class TargetsResponse(BaseModel):
+    targets: list[TargetInfo]
+
+
+class EnrolResponse(BaseModel):
+    target: TargetInfo
+    replaced: bool = Field(description="a target of this name existed and was replaced")
+    warnings: list[str] = Field(description="examples that look doubtful (not judged human, ...)")
+    timings: dict[str, float] = Field(description="milliseconds: examples_ms, training_ms, total_ms")

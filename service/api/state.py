@@ -18,13 +18,18 @@ __all__ = ["ServiceState"]
 
 @dataclass(eq=False)
 class ServiceState:
-    """Built by ``create_app``; the lifespan fills in ``detector`` and ``zenoh``."""
+    """Built by ``create_app``; the lifespan fills in ``detector``, ``targets`` and ``zenoh``.
+
+    ``detector`` is replaced (one reference, never mutated) each time a target is enrolled or
+    deleted; a request reads it once and keeps that detector to the end.
+    """
 
     settings: Settings
     metrics: ServiceMetrics = field(default_factory=ServiceMetrics)
     pool: DetectionPool | None = None
     detector: Detector | None = None
     zenoh: Any = None  # service.zenoh_front.ZenohFront when enabled and started
+    targets: Any = None  # service.targets.TargetRegistry: swaps ``detector`` on enrolment
     not_ready_reason: str = "models are loading"
 
     def readiness(self) -> str | None:

@@ -3,14 +3,26 @@
 Stages, each timed: back-projection -> floor removal (§2.1) -> 50 mm labelling (§2.1) ->
 size gating (§2.1) -> upper half, dilation and outline (§2.2, §5.2) -> P-type Fourier
 descriptors (§2.2) -> shape FCM membership (§3.3) -> fuzzy colour histogram (§4.1) and target
-FCM membership (§5.2), the latter only for domains judged human.
+FCM memberships (§5.2), one per loaded target, the latter only for domains judged human.
+
+Targets
+-------
+A detector holds any number of named target colour models (``targets``); every human domain
+of a frame with colour gets one fuzzy colour histogram and, from it, one eq 8 membership per
+target (a 13-feature, 2-centre closed form: microseconds per target).  A detector is
+immutable: :meth:`Detector.with_targets` builds a new one sharing the shape model and the
+colour lookup table, so a service swaps one reference and a running detection never sees a
+half-changed target set.
 """
 
 from __future__ import annotations
 
+import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -32,9 +44,24 @@ from .models import (
     load_model,
     shape_feature_spec,
 )
-from .results import Detection, Domain
+from .results import Detection, Domain, TargetMatch
 
-__all__ = ["Detector", "Segmentation", "segment_frame"]
+__all__ = ["Analysis", "Detector", "Segmentation", "colour_lut", "segment_frame"]
+
+_LUTS: dict[float, np.ndarray] = {}
+_LUT_LOCK = threading.Lock()
+
+
+def colour_lut(m: float) -> np.ndarray:
+    """The process-wide colour membership table for fuzziness ``m`` (built once, ~1 s, 13.6 MB)."""
+    key = float(m)
+    with _LUT_LOCK:
+        lut = _LUTS.get(key)
+        if lut is None:
+            lut = build_membership_lut(m=key)
+            lut.setflags(write=False)
+            _LUTS[key] = lut
+        return lut
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,12 +150,30 @@ def segment_frame(
     )
 
 
-class Detector:
-    """The paper's pipeline with a trained shape model and, optionally, a target colour model.
+@dataclass(frozen=True, eq=False)
+class Analysis:
+    """A detection plus what enrolment needs: each domain's mask (inside its box, in
+    ``detection.domains`` order) and its fuzzy colour histogram (``None`` without colour)."""
 
-    Build it once (it checks the models against the configuration and precomputes the colour
-    lookup table) and call ``detect`` for every frame; it holds no per-frame state, so one
-    instance may serve several threads.
+    detection: Detection
+    masks: tuple[np.ndarray, ...]
+    histograms: tuple[np.ndarray | None, ...]
+
+
+def _check_target(name: str, model: ClassifierModel, config: DetectorConfig) -> None:
+    if model.format != TARGET_FORMAT:
+        raise ModelError(f"target model {name!r} has format {model.format!r}, not {TARGET_FORMAT!r}")
+    model.check_feature_spec(colour_feature_spec(config))
+
+
+class Detector:
+    """The paper's pipeline with a trained shape model and any number of named target models.
+
+    Build it once (it checks the models against the configuration and, when there are targets,
+    gets the colour lookup table) and call ``detect`` for every frame; it holds no per-frame
+    state, so one instance may serve several threads.  ``target_model`` (a single model,
+    registered under its own name) is kept for callers of the one-target API; ``targets`` maps
+    names to models and is read-only.
     """
 
     def __init__(
@@ -136,6 +181,7 @@ class Detector:
         shape_model: ClassifierModel,
         target_model: ClassifierModel | None = None,
         *,
+        targets: Mapping[str, ClassifierModel] | None = None,
         config: DetectorConfig | None = None,
     ) -> None:
         self.config = config if config is not None else DetectorConfig()
@@ -144,15 +190,18 @@ class Detector:
                 f"shape model {shape_model.name!r} has format {shape_model.format!r}, not {SHAPE_FORMAT!r}"
             )
         shape_model.check_feature_spec(shape_feature_spec(self.config))
+        chosen: dict[str, ClassifierModel] = {}
         if target_model is not None:
-            if target_model.format != TARGET_FORMAT:
-                raise ModelError(f"target model {target_model.name!r} has format {target_model.format!r}")
-            target_model.check_feature_spec(colour_feature_spec(self.config))
+            chosen[target_model.name] = target_model
+        for name, model in (targets or {}).items():
+            if name in chosen:
+                raise ModelError(f"two target models are named {name!r}")
+            chosen[name] = model
+        for name, model in chosen.items():
+            _check_target(name, model, self.config)
         self.shape_model = shape_model
-        self.target_model = target_model
-        self._colour_lut = (
-            build_membership_lut(m=self.config.colour_fuzziness) if target_model is not None else None
-        )
+        self.targets: Mapping[str, ClassifierModel] = MappingProxyType(chosen)
+        self._colour_lut = colour_lut(self.config.colour_fuzziness) if chosen else None
 
     @classmethod
     def from_files(
@@ -166,12 +215,41 @@ class Detector:
         target = None if target_path is None else load_model(target_path, expected_format=TARGET_FORMAT)
         return cls(shape, target, config=config)
 
+    def with_targets(self, targets: Mapping[str, ClassifierModel]) -> Detector:
+        """A new detector with the same shape model and configuration and exactly ``targets``."""
+        return Detector(self.shape_model, targets=targets, config=self.config)
+
+    @property
+    def target_model(self) -> ClassifierModel | None:
+        """The target model when exactly one is loaded, else ``None`` (the one-target API)."""
+        if len(self.targets) == 1:
+            return next(iter(self.targets.values()))
+        return None
+
     @property
     def human_threshold(self) -> float:
         return self.shape_model.threshold
 
+    @property
+    def colour_lut(self) -> np.ndarray:
+        """The colour membership table (built on first use when there are no targets)."""
+        if self._colour_lut is None:
+            self._colour_lut = colour_lut(self.config.colour_fuzziness)
+        return self._colour_lut
+
+    def colour_histogram(self, pixels: np.ndarray) -> np.ndarray:
+        """The fuzzy colour histogram (§4.1) of ``(n, 3)`` uint8 RGB pixels, as detection computes it."""
+        return fuzzy_colour_histogram(pixels, m=self.config.colour_fuzziness, lut=self.colour_lut)
+
     def detect(self, frame: Frame) -> Detection:
         """Segment ``frame`` and classify every gated domain."""
+        return self._run(frame, analyse=False).detection
+
+    def analyse(self, frame: Frame) -> Analysis:
+        """``detect`` plus every gated domain's mask and colour histogram (for enrolment)."""
+        return self._run(frame, analyse=True)
+
+    def _run(self, frame: Frame, *, analyse: bool) -> Analysis:
         config = self.config
         timings: dict[str, float] = {}
         seg = segment_frame(frame, config, timings)
@@ -192,30 +270,32 @@ class Detector:
         is_human = human >= self.shape_model.threshold
         lap("shape_fcm_ms")
 
-        target: list[float | None] = [None] * len(indices)
-        if self.target_model is not None and frame.color is not None and is_human.any():
-            chosen = [int(i) for i in np.flatnonzero(is_human)]
-            histograms = []
-            for i in chosen:
+        # One histogram per human domain (every domain when analysing), then one eq 8
+        # membership per target from it.
+        histograms: list[np.ndarray | None] = [None] * len(indices)
+        if frame.color is not None and (analyse or (self.targets and is_human.any())):
+            lut = self.colour_lut
+            for i in range(len(indices)) if analyse else np.flatnonzero(is_human):
                 x0, y0, x1, y1 = boxes[i]
                 pixels = frame.color[y0 : y1 + 1, x0 : x1 + 1][masks[i]]
-                histograms.append(
-                    fuzzy_colour_histogram(pixels, m=config.colour_fuzziness, lut=self._colour_lut)
-                )
-            for i, value in zip(chosen, self.target_model.membership(np.asarray(histograms)), strict=True):
-                target[int(i)] = float(value)
+                histograms[i] = fuzzy_colour_histogram(pixels, m=config.colour_fuzziness, lut=lut)
+        matches: list[dict[str, TargetMatch]] = [{} for _ in indices]
+        scored = [i for i in range(len(indices)) if is_human[i] and histograms[i] is not None]
+        if scored and self.targets:
+            stacked = np.asarray([histograms[i] for i in scored])
+            for name, model in self.targets.items():
+                for i, value in zip(scored, model.membership(stacked), strict=True):
+                    matches[i][name] = TargetMatch(float(value), bool(value >= model.threshold))
         lap("colour_ms")
 
-        target_threshold = self.target_model.threshold if self.target_model is not None else 1.0
-        centroids = np.stack(
-            [seg.gated_runs.sum(a) for a in (seg.points.x, seg.points.y, seg.points.z)], axis=1
-        )
+        gated_runs = seg.labelling.runs.subset(seg.stats.domain[seg.gated])
+        centroids = np.stack([gated_runs.sum(a) for a in (seg.points.x, seg.points.y, seg.points.z)], axis=1)
         domains = []
         for i, index in enumerate(indices):
             x0, y0, x1, y1 = boxes[i]
             count = int(seg.stats.pixel_count[index])
             cx, cy, cz = (centroids[i] / count / 1000.0).tolist()
-            membership_target = target[i]
+            best = max(matches[i], key=lambda n: matches[i][n].membership) if matches[i] else None
             domains.append(
                 Domain(
                     id=i,
@@ -227,16 +307,19 @@ class Detector:
                     pixel_count=count,
                     human=float(human[i]),
                     is_human=bool(is_human[i]),
-                    target=membership_target,
-                    is_target=None if membership_target is None else membership_target >= target_threshold,
+                    target=None if best is None else matches[i][best].membership,
+                    is_target=None if best is None else matches[i][best].is_target,
+                    target_name=best,
+                    targets=MappingProxyType(matches[i]),
                 )
             )
         lap("results_ms")
         timings["total_ms"] = sum(timings.values())
-        return Detection(
+        detection = Detection(
             domains=tuple(domains),
             timings=timings,
             frame_id=frame.frame_id,
             shape=frame.shape,
             n_domains=seg.labelling.n_domains,
         )
+        return Analysis(detection, tuple(masks) if analyse else (), tuple(histograms) if analyse else ())

@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["Detection", "Domain", "detection_to_dict"]
+__all__ = ["Detection", "Domain", "TargetMatch", "detection_to_dict"]
+
+
+class TargetMatch(NamedTuple):
+    """One target's verdict on one domain: eq 8 membership to its clothes and the decision."""
+
+    membership: float
+    is_target: bool
 
 
 @dataclass(frozen=True, eq=False)
@@ -17,8 +25,10 @@ class Domain:
     ``box`` is ``[x0, y0, x1, y1]`` inclusive pixels; ``contour`` int32 ``(K, 2)`` ``[x, y]`` is
     the domain's outer boundary; ``centroid_m`` the mean camera-frame point (x right, y down,
     z forward) in metres; ``height_m``/``width_m`` the extents used by the size gate.
-    ``target``/``is_target`` are ``None`` unless the frame has colour, a target model is loaded
-    and the domain is judged human.
+    ``targets`` maps each loaded target's name to its :class:`TargetMatch`; it is empty unless
+    the frame has colour, a target is loaded and the domain is judged human.  ``target``,
+    ``is_target`` and ``target_name`` repeat the best-matching target (largest membership) and
+    are ``None`` when ``targets`` is empty.
     """
 
     id: int
@@ -32,6 +42,8 @@ class Domain:
     is_human: bool
     target: float | None = None
     is_target: bool | None = None
+    target_name: str | None = None
+    targets: Mapping[str, TargetMatch] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,11 +78,21 @@ def _domain_to_dict(domain: Domain) -> dict[str, Any]:
         "is_human": bool(domain.is_human),
         "target": None if domain.target is None else round(float(domain.target), 6),
         "is_target": None if domain.is_target is None else bool(domain.is_target),
+        "target_name": domain.target_name,
+        "targets": {
+            name: {"membership": round(float(match.membership), 6), "is_target": bool(match.is_target)}
+            for name, match in domain.targets.items()
+        },
     }
 
 
 def detection_to_dict(detection: Detection) -> dict[str, Any]:
-    """The JSON form: ``{"frame_id", "domains": [...], "timings": {..., "total_ms"}}``."""
+    """The JSON form: ``{"frame_id", "domains": [...], "timings": {..., "total_ms"}}``.
+
+    Each domain carries ``target``/``is_target``/``target_name`` (the best-matching target, or
+    null) and ``targets``: ``{name: {"membership", "is_target"}}`` for every loaded target, ``{}``
+    when the domain was not scored (no colour in the frame, not judged human, no target).
+    """
     return {
         "frame_id": detection.frame_id,
         "domains": [_domain_to_dict(d) for d in detection.domains],

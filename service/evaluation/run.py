@@ -192,7 +192,7 @@ def evaluate_frame(
     person_of = {r: (c, v) for r, c, v in pairs}
     domain_of = {c: r for r, c, _ in pairs}
     targets = list(targets) + [False] * (len(persons) - len(targets))
-    scored = frame.color is not None and detector.target_model is not None
+    scored = frame.color is not None and bool(detector.targets)
 
     result = FrameResult(
         frame=frame.frame_id,
@@ -365,8 +365,9 @@ def evaluate_rgbd(
         dataset=str(dataset.root),
         mode=mode,
         human_threshold=shape.threshold,
-        target_threshold=None if detector.target_model is None else detector.target_model.threshold,
-        has_target_model=detector.target_model is not None,
+        # the best-matching target decides (Domain.is_target); with several, report the lowest threshold
+        target_threshold=min((t.threshold for t in detector.targets.values()), default=None),
+        has_target_model=bool(detector.targets),
         frames=results,
         model={
             "shape": shape.name,

@@ -1,0 +1,315 @@
+"""``/v1/targets``: enrol, list and delete the target persons searched for.
+
+``POST /v1/targets/{name}`` takes a multipart body of examples of one person: the i-th ``depth``,
+``color`` and ``mask`` files form example i (nonzero mask pixels mark the person; the example
+is the gated domain the mask overlaps most, see :mod:`service.targets`), or ``domain_id`` text
+fields instead of masks; optional negatives the same way (``negative_depth``, ``negative_color``,
+``negative_mask`` / ``negative_domain_id``); the ``intrinsics`` and floor fields of
+``/v1/detect`` (shared by every example); ``threshold``; ``frame_id`` (repeated, one per
+positive then negative example; default: the depth file's name).  It takes a place in the
+detection pool like a detection, and the profile replaces any earlier one of that name only
+once it is trained and written: detections running meanwhile keep the previous target set.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from typing import Any
+
+from fastapi import APIRouter, Request
+from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from service.core.frame import FrameError
+from service.core.models import ClassifierModel
+from service.frames import FrameTooLarge, frame_from_upload
+from service.settings import Settings
+from service.targets import (
+    MAX_EXAMPLES,
+    EnrolmentError,
+    EnrolmentResult,
+    Example,
+    TargetRegistry,
+    check_name,
+    decode_mask,
+    enrolment_to_dict,
+    target_info,
+)
+
+from .deps import ReadyTargets, State
+from .detect import MULTIPART, _read_body
+from .errors import ApiError, error_responses
+from .pool import PoolBusy
+from .schemas import EnrolResponse, TargetInfo, TargetsResponse
+
+__all__ = ["router"]
+
+log = logging.getLogger("service.http")
+router = APIRouter(tags=["targets"])
+
+ROBOT = "http"
+ROLES = {"positive": "", "negative": "negative_"}
+FLOOR_FIELDS = ("floor_plane", "sensor_height", "pitch", "roll")
+TEXT_FIELDS = ("intrinsics", *FLOOR_FIELDS, "threshold")
+REPEATED_TEXT = ("frame_id", "domain_id", "negative_domain_id")
+FILE_FIELDS = tuple(f"{p}{k}" for p in ROLES.values() for k in ("depth", "color", "mask"))
+STATUS = {"bad_name": 400, "bad_request": 400, "bad_example": 422, "not_found": 404, "conflict": 409}
+
+_FILE = {"type": "array", "items": {"type": "string", "format": "binary"}}
+_REQUEST_BODY: dict[str, Any] = {
+    "required": True,
+    "description": "Examples of the target person: the i-th depth, color and mask (or domain_id) "
+    f"form example i; at most {MAX_EXAMPLES} examples in all.",
+    "content": {
+        MULTIPART: {
+            "schema": {
+                "type": "object",
+                "required": ["depth", "color", "intrinsics"],
+                "properties": {
+                    "depth": {**_FILE, "description": "16-bit PNG/TIFF depth, mm, one per example"},
+                    "color": {
+                        **_FILE,
+                        "description": "colour image registered to the depth, one per example",
+                    },
+                    "mask": {
+                        **_FILE,
+                        "description": "PNG, same size; nonzero pixels mark the target person (or domain_id)",
+                    },
+                    "domain_id": {
+                        "type": "array",
+                        "items": {"type": "integer"},
+                        "description": "instead of masks: the person's domain id in /v1/detect's result",
+                    },
+                    "negative_depth": {
+                        **_FILE,
+                        "description": "optional negative examples (people who are not the target)",
+                    },
+                    "negative_color": _FILE,
+                    "negative_mask": _FILE,
+                    "negative_domain_id": {"type": "array", "items": {"type": "integer"}},
+                    "intrinsics": {
+                        "type": "string",
+                        "description": "fx,fy,cx,cy in pixels",
+                        "example": "525,525,320,240",
+                    },
+                    "floor_plane": {"type": "string", "description": "a,b,c,d, metres (as /v1/detect)"},
+                    "sensor_height": {"type": "number", "description": "metres (as /v1/detect)"},
+                    "pitch": {"type": "number", "description": "degrees, down positive"},
+                    "roll": {"type": "number", "description": "degrees"},
+                    "threshold": {"type": "number", "description": "decision threshold, default 0.65"},
+                    "frame_id": {
+                        "type": "array",
+                        "items": {"type": "string"},
+                        "description": "one per example (positives, then negatives); default: the depth "
+                        "file's name",
+                    },
+                },
+            }
+        }
+    },
+}
+
+
+def _info(model: ClassifierModel, fixed: bool) -> TargetInfo:
+    return TargetInfo.model_validate(target_info(model, fixed))
+
+
+def _error(exc: EnrolmentError) -> ApiError:
+    return ApiError(STATUS.get(exc.code, 400), exc.code, str(exc))
+
+
+async def _read_examples(request: Request, body: bytes) -> dict[str, Any]:
+    """The form as ``{field: [bytes | str, ...]}`` (files read), refusing unknown fields."""
+
+    async def replay() -> dict[str, Any]:
+        return {"type": "http.request", "body": body, "more_body": False}
+
+    try:
+        form = await Request(request.scope, replay).form(
+            max_files=3 * MAX_EXAMPLES, max_fields=len(TEXT_FIELDS) + 2 * MAX_EXAMPLES
+        )
+    except StarletteHTTPException as exc:
+        raise ApiError(400, "bad_request", f"multipart body: {exc.detail}") from None
+    try:
+        unknown = sorted(set(form.keys()) - set(FILE_FIELDS) - set(TEXT_FIELDS) - set(REPEATED_TEXT))
+        if unknown:
+            raise ApiError(
+                400,
+                "bad_request",
+                f"unknown form field(s) {', '.join(unknown)}; expected files {', '.join(FILE_FIELDS)} and "
+                f"fields {', '.join(TEXT_FIELDS + REPEATED_TEXT)}",
+            )
+        fields: dict[str, Any] = {}
+        for name in FILE_FIELDS:
+            files: list[tuple[str, bytes]] = []
+            for value in form.getlist(name):
+                if not isinstance(value, UploadFile):
+                    raise ApiError(400, "bad_request", f"{name}: expected a file upload, got a text field")
+                files.append((value.filename or "", await value.read()))
+            fields[name] = files
+        for name in TEXT_FIELDS + REPEATED_TEXT:
+            values = form.getlist(name)
+            if any(isinstance(v, UploadFile) for v in values):
+                raise ApiError(400, "bad_request", f"{name}: expected a text field, got a file upload")
+            if name in TEXT_FIELDS and len(values) > 1:
+                raise ApiError(400, "bad_request", f"{name}: given {len(values)} times, expected once")
+            fields[name] = values if name in REPEATED_TEXT else (values[0] if values else None)
+        return fields
+    finally:
+        await form.close()
+
+
+def _examples(fields: dict[str, Any], settings: Settings) -> list[Example]:
+    """Decode every example (in a worker thread); raises ``ApiError``/``FrameError``/``EnrolmentError``."""
+    floor = {k: fields[k] for k in FLOOR_FIELDS}
+    frame_ids = list(fields["frame_id"])
+    examples: list[Example] = []
+    for role, prefix in ROLES.items():
+        depths, colours, masks = (fields[f"{prefix}{k}"] for k in ("depth", "color", "mask"))
+        domain_ids = fields[f"{prefix}domain_id"]
+        n = len(depths)
+        if role == "positive" and n == 0:
+            raise ApiError(
+                400, "bad_request", "depth: at least one example is needed (files depth, color, mask)"
+            )
+        if len(colours) != n or (masks and domain_ids) or len(masks or domain_ids) != n:
+            raise ApiError(
+                400,
+                "bad_request",
+                f"{prefix}depth, {prefix}color and {prefix}mask (or {prefix}domain_id) must come in equal "
+                f"numbers, the i-th of each forming example i; got {n} {prefix}depth, {len(colours)} "
+                f"{prefix}color, {len(masks)} {prefix}mask and {len(domain_ids)} {prefix}domain_id",
+            )
+        for i in range(n):
+            (depth_name, depth), (_, colour) = depths[i], colours[i]
+            frame_id = frame_ids.pop(0) if frame_ids else depth_name
+            try:
+                frame = frame_from_upload(
+                    depth,
+                    colour,
+                    intrinsics=fields["intrinsics"],
+                    **floor,
+                    frame_id=frame_id,
+                    max_pixels=settings.max_frame_pixels,
+                )
+            except FrameError as exc:
+                raise type(exc)(f"{role} example {i}: {exc}") from None
+            mask, domain_id = None, None
+            if masks:
+                mask = decode_mask(masks[i][1], f"{role} example {i}: {prefix}mask")
+            else:
+                text = str(domain_ids[i]).strip()
+                if not text.lstrip("-").isdigit():
+                    raise ApiError(
+                        400, "bad_request", f"{prefix}domain_id {i}: expected an integer, got {text!r}"
+                    )
+                domain_id = int(text)
+            examples.append(Example(frame, mask, domain_id, role))  # type: ignore[arg-type]
+    if frame_ids:
+        raise ApiError(400, "bad_request", f"{len(frame_ids)} frame_id field(s) more than examples")
+    return examples
+
+
+def _threshold(text: str | None) -> float:
+    if text is None or not str(text).strip():
+        return 0.65
+    try:
+        value = float(text)
+    except ValueError:
+        raise ApiError(400, "bad_request", f"threshold: expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise ApiError(400, "bad_request", f"threshold: expected a number in [0, 1], got {value}")
+    return value
+
+
+def _enrol_work(
+    registry: TargetRegistry, name: str, fields: dict[str, Any], settings: Settings
+) -> EnrolmentResult:
+    examples = _examples(fields, settings)
+    return registry.enrol(
+        name, examples, threshold=_threshold(fields["threshold"]), command=f"POST /v1/targets/{name}"
+    )
+
+
+@router.post(
+    "/v1/targets/{name}",
+    response_model=EnrolResponse,
+    summary="Enrol (or re-enrol) a target person from examples",
+    responses=error_responses(400, 404, 408, 409, 413, 415, 422, 503),
+    openapi_extra={"requestBody": _REQUEST_BODY},
+)
+async def enrol_target(name: str, request: Request, state: State, registry: ReadyTargets) -> EnrolResponse:
+    settings, metrics, pool = state.settings, state.metrics, state.pool
+    assert pool is not None
+    try:
+        try:
+            check_name(name)
+        except EnrolmentError as exc:
+            raise _error(exc) from None
+        media = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+        if media != MULTIPART:
+            raise ApiError(
+                415,
+                "unsupported_media_type",
+                f"expected {MULTIPART} (files depth, color, mask; fields intrinsics, ...), "
+                f"found {media or 'no Content-Type'}",
+            )
+        try:
+            async with pool.place():
+                body = await _read_body(request, settings.max_body_bytes, settings.body_timeout_s)
+                fields = await _read_examples(request, body)
+                result = await pool.run(functools.partial(_enrol_work, registry, name, fields, settings))
+        except PoolBusy as exc:
+            raise ApiError(503, "busy", f"busy: {exc}; retry shortly", headers={"Retry-After": "1"}) from None
+        except FrameTooLarge as exc:
+            raise ApiError(413, "payload_too_large", str(exc)) from None
+        except FrameError as exc:
+            raise ApiError(400, "bad_frame", str(exc)) from None
+        except EnrolmentError as exc:
+            raise _error(exc) from None
+    except ApiError as exc:
+        metrics.error(ROBOT, exc.code)
+        log.info("enrolment of %s refused: %s %s", name, exc.status, exc.message, extra={"code": exc.code})
+        raise
+    return EnrolResponse.model_validate(enrolment_to_dict(result))
+
+
+@router.get(
+    "/v1/targets",
+    response_model=TargetsResponse,
+    summary="The targets searched for",
+    responses=error_responses(503),
+)
+async def list_targets(registry: ReadyTargets) -> TargetsResponse:
+    return TargetsResponse(targets=[_info(model, fixed) for model, fixed in registry.profiles()])
+
+
+@router.get(
+    "/v1/targets/{name}",
+    response_model=TargetInfo,
+    summary="One target and its provenance",
+    responses=error_responses(400, 404, 422, 503),
+)
+async def get_target(name: str, registry: ReadyTargets) -> TargetInfo:
+    try:
+        check_name(name)
+        model = registry.get(name)
+    except EnrolmentError as exc:
+        raise _error(exc) from None
+    return _info(model, name in registry.fixed)
+
+
+@router.delete(
+    "/v1/targets/{name}",
+    status_code=204,
+    summary="Stop searching for a target and delete its profile",
+    responses=error_responses(400, 404, 409, 422, 503),
+)
+async def delete_target(name: str, registry: ReadyTargets) -> None:
+    try:
+        import asyncio
+
+        await asyncio.to_thread(registry.delete, name)
+    except EnrolmentError as exc:
+        raise _error(exc) from None
