@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -104,13 +104,8 @@ class Segmentation:
         )
 
 
-def segment_frame(
-    frame: Frame, config: DetectorConfig, timings: dict[str, float] | None = None
-) -> Segmentation:
-    """Back-projection, floor removal, labelling and size gating of one frame (§2.1)."""
-    if not isinstance(frame, Frame):
-        raise FrameError(f"expected a Frame, got {type(frame).__name__}")
-    timings = timings if timings is not None else {}
+def _stopwatch(timings: dict[str, float]) -> Callable[[str], None]:
+    """``lap(stage)`` adds the milliseconds since the previous lap (or since now) to ``timings``."""
     clock = time.perf_counter()
 
     def lap(stage: str) -> None:
@@ -118,6 +113,18 @@ def segment_frame(
         now = time.perf_counter()
         timings[stage] = timings.get(stage, 0.0) + (now - clock) * 1000.0
         clock = now
+
+    return lap
+
+
+def segment_frame(
+    frame: Frame, config: DetectorConfig, timings: dict[str, float] | None = None
+) -> Segmentation:
+    """Back-projection, floor removal, labelling and size gating of one frame (§2.1)."""
+    if not isinstance(frame, Frame):
+        raise FrameError(f"expected a Frame, got {type(frame).__name__}")
+    timings = timings if timings is not None else {}
+    lap = _stopwatch(timings)
 
     points = backproject(frame.depth, frame.intrinsics, max_depth_mm=config.max_depth_mm)
     if not points.valid.any():
@@ -253,13 +260,7 @@ class Detector:
         config = self.config
         timings: dict[str, float] = {}
         seg = segment_frame(frame, config, timings)
-        clock = time.perf_counter()
-
-        def lap(stage: str) -> None:
-            nonlocal clock
-            now = time.perf_counter()
-            timings[stage] = timings.get(stage, 0.0) + (now - clock) * 1000.0
-            clock = now
+        lap = _stopwatch(timings)
 
         indices = [int(i) for i in seg.gated]
         boxes = [seg.box(i) for i in indices]
