@@ -31,6 +31,7 @@ from .results import DetectionResult, parse_result
 
 __all__ = ["HttpClient"]
 
+_OCTET_STREAM = {"content-type": "application/octet-stream"}
 _RETRYABLE = (httpx.ConnectError, httpx.ConnectTimeout, httpx.RemoteProtocolError, httpx.WriteError)
 
 
@@ -80,6 +81,9 @@ class HttpClient:
         self.robot = robot
         self.stats = SenderStats()
         self._seq = itertools.count(1)
+        # absolute, parsed once: a relative "/v1/detect" is re-parsed and merged with base_url on
+        # every request (~30-100 us, a tenth of the client-side budget of a frame)
+        self._detect_url = httpx.URL(f"{self.base_url}/v1/detect")
         self._client = httpx.Client(
             base_url=self.base_url,
             timeout=httpx.Timeout(timeout, connect=connect_timeout),
@@ -151,12 +155,12 @@ class HttpClient:
             No answer within ``timeout``.
         """
         payload, fid = self._payload(frame, frame_id)
-        headers = {"content-type": "application/octet-stream"}
+        headers = _OCTET_STREAM
         attempt = 0
         start = time.perf_counter()
         while True:
             try:
-                response = self._client.post("/v1/detect", content=payload, headers=headers)
+                response = self._client.post(self._detect_url, content=payload, headers=headers)
             except _RETRYABLE as exc:
                 if attempt >= self.retries:
                     raise ConnectionFailed(

@@ -177,6 +177,38 @@ def encode_frame(
     WireError
         If an argument has the wrong shape, dtype or value.
     """
+    # One copy of the pixels: bytes.join reads the C-contiguous little-endian arrays through the
+    # buffer protocol (a ``tobytes()`` per array first would copy every pixel twice).
+    parts = _frame_parts(
+        depth,
+        intrinsics=intrinsics,
+        color=color,
+        floor_plane=floor_plane,
+        sensor_pose=sensor_pose,
+        frame_id=frame_id,
+        timestamp=timestamp,
+    )
+    return b"".join(parts)  # type: ignore[arg-type]  # ndarrays are buffers (typeshed: 3.12+)
+
+
+def _frame_parts(
+    depth: np.ndarray,
+    *,
+    intrinsics: Any,
+    color: np.ndarray | None = None,
+    floor_plane: Any = None,
+    sensor_pose: Any = None,
+    frame_id: str = "",
+    timestamp: float | None = None,
+) -> list[bytes | np.ndarray]:
+    """The frame of :func:`encode_frame` as buffers, without joining them.
+
+    ``[header, depth]`` or ``[header, depth, colour]``: the header (frame id and padding
+    included) as bytes, then C-contiguous little-endian arrays, which are the caller's arrays
+    themselves when they already are so (no copy).  Their concatenation is exactly
+    :func:`encode_frame`'s bytes; for scatter/gather senders (``socket.sendmsg``) that need no
+    joined copy.  Same arguments and errors as :func:`encode_frame`.
+    """
     if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype != np.uint16:
         found = f"{depth.dtype} {depth.shape}" if isinstance(depth, np.ndarray) else type(depth).__name__
         raise WireError(f"depth: expected a uint16 array of shape (H, W), got {found}")
@@ -228,11 +260,11 @@ def encode_frame(
         math.nan if timestamp is None else float(timestamp),
         len(fid),
     )
-    parts = [header, fid, bytes(header_length - _FIXED.size - len(fid))]
-    parts.append(np.ascontiguousarray(depth, dtype="<u2").tobytes())
+    parts: list[bytes | np.ndarray] = [b"".join((header, fid, bytes(header_length - _FIXED.size - len(fid))))]
+    parts.append(np.ascontiguousarray(depth, dtype="<u2"))
     if color is not None:
-        parts.append(np.ascontiguousarray(color).tobytes())
-    return b"".join(parts)
+        parts.append(np.ascontiguousarray(color))
+    return parts
 
 
 def decode_frame(

@@ -433,6 +433,66 @@ def test_http_retries_503_honouring_retry_after_then_succeeds(expected_office: d
     assert info.value.retry_after == 0.01 and info.value.status == 503
 
 
+@pytest.mark.parametrize("base", ["http://svc", "http://svc/", "http://svc/fcm", "http://svc/fcm/"])
+def test_http_posts_to_v1_detect_under_the_base_url(base: str) -> None:
+    paths: list[str] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        paths.append(request.url.path)
+        assert request.headers["content-type"] == "application/octet-stream"
+        assert request.headers["x-robot"] == "r1"  # the client's own headers are still sent
+        return httpx.Response(200, json={"frame_id": "f", "domains": []})
+
+    frame = CapturedFrame(depth=np.ones((4, 4), np.uint16), intrinsics=INTRINSICS)
+    transport = httpx.MockTransport(handler)
+    with HttpClient(base, transport=transport, headers={"x-robot": "r1"}) as client:
+        client.detect(frame)
+        client.detect(frame)
+    prefix = base.rstrip("/").removeprefix("http://svc")
+    assert paths == [f"{prefix}/v1/detect"] * 2
+
+
+def _reference_encoding(depth: np.ndarray, color: np.ndarray | None, **fields: Any) -> bytes:
+    """The encoder's former body (a ``tobytes()`` per array, then a join): the bytes to match."""
+    blank = None if color is None else np.zeros(color.shape, np.uint8)
+    data = wire.encode_frame(np.zeros(depth.shape, np.uint16), color=blank, **fields)
+    header_length = int.from_bytes(data[6:8], "little")
+    parts = [data[:header_length], np.ascontiguousarray(depth, dtype="<u2").tobytes()]
+    if color is not None:
+        parts.append(np.ascontiguousarray(color).tobytes())
+    return b"".join(parts)
+
+
+def test_encode_frame_bytes_are_unchanged_for_any_array_layout() -> None:
+    rng = np.random.default_rng(1)
+    depth = rng.integers(0, 65535, size=(48, 64), dtype=np.uint16)
+    color = rng.integers(0, 255, size=(48, 64, 3), dtype=np.uint8)
+    wide_d = rng.integers(0, 65535, size=(48, 128), dtype=np.uint16)
+    wide_c = rng.integers(0, 255, size=(48, 128, 3), dtype=np.uint8)
+    frozen = depth.copy()
+    frozen.flags.writeable = False
+    layouts = [
+        (depth, color),
+        (depth, None),
+        (wide_d[:, ::2], wide_c[:, ::2]),  # strided views
+        (wide_d[:, 1::2], np.asfortranarray(color)),  # Fortran order
+        (np.asfortranarray(depth), color[..., ::-1]),  # BGR -> RGB view, negative stride
+        (frozen, None),  # read-only
+    ]
+    fields = dict(
+        intrinsics=(525.0, 525.0, 31.5, 23.5), frame_id="é-1", timestamp=12.5, sensor_pose=(1, 2, 3)
+    )
+    for d, c in layouts:
+        data = wire.encode_frame(d, color=c, **fields)  # type: ignore[arg-type]
+        assert isinstance(data, bytes)
+        assert data == _reference_encoding(d, c, **fields)
+        back = wire.decode_frame(data)
+        assert np.array_equal(back.depth, d) and (c is None or np.array_equal(back.color, c))
+    parts = wire._frame_parts(depth, color=color, **fields)  # type: ignore[arg-type]
+    assert b"".join(parts) == wire.encode_frame(depth, color=color, **fields)  # type: ignore[arg-type]
+    assert parts[1] is depth and parts[2] is color  # contiguous arrays: not copied
+
+
 def test_http_connection_refused_is_retried_then_raised() -> None:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
