@@ -7,6 +7,15 @@
    the training (FCM), and the training alone from 10 histograms + 152 generic negatives.
    Target: <= 50 ms.
 2. Detection with 0, 1, 2, 5 and 10 targets loaded on the same frame: total and colour stage.
+3. Enrolment *by reference* from 10 recently detected frames (``service.recent.RecentFrames``
+   filled as the service fills it, then ``service.targets.enrol_by_reference``; and through
+   ``TargetRegistry.enrol_references``, which also writes the profile), with no target loaded
+   (the cache keeps each person's colour box; histograms computed at enrolment) and with one
+   loaded (the cache keeps detection's histograms).  Target: <= 50 ms.
+4. What the cache adds to every detection (``detect_kept`` + ``RecentFrames.keep`` against
+   ``detect``), its bytes per frame and the bound (32 frames x 8 robots into 64 MiB), and the
+   two alternatives it was chosen between: every human histogram computed eagerly, or the whole
+   colour image + gated label image kept.
 
 Run: ``python bench/bench_targets.py [--repeat 15]``.
 """
@@ -28,9 +37,13 @@ sys.path.insert(0, str(REPO))
 from service.core.io import frame_from_pcd  # noqa: E402
 from service.core.loading import load_detector  # noqa: E402
 from service.datasets import data_root  # noqa: E402
+from service.recent import RecentFrames  # noqa: E402
 from service.targets import (  # noqa: E402
     Example,
+    FrameRef,
+    TargetRegistry,
     enrol,
+    enrol_by_reference,
     load_generic_negatives,
     pennfudan_person_pixels,
     shipped_generic_negatives,
@@ -111,7 +124,96 @@ def main() -> int:
             baseline = c
         extra = "" if n < 2 or baseline is None else f"{(c - baseline) / (n - 1):.3f}"
         print(f"| {n} | {statistics.median(totals):.1f} | {c:.3f} | {extra} |")
+
+    with_target = detector.with_targets({"t0": replace(model, name="t0")})
+    _by_reference(
+        args.repeat, frames, generic, {"no target loaded": detector, "one target loaded": with_target}
+    )
+    _cache_cost(args.repeat, frames, {"no target loaded": detector, "one target loaded": with_target})
     return 0
+
+
+def _by_reference(repeat: int, frames, generic, detectors) -> None:
+    import shutil
+    import tempfile
+
+    print(
+        "\n| enrolment by reference from 10 recent frames | examples ms | training ms | total ms | "
+        "via registry (+ file write) ms |"
+    )
+    print("|---|---|---|---|---|")
+    for label, det in detectors.items():
+        recent = RecentFrames(32)
+        for f in frames:
+            recent.keep("r1", f, det.detect_kept(f))
+        refs = [FrameRef("r1", f.frame_id, 0) for f in frames]
+        parts: dict[str, list[float]] = {"examples_ms": [], "training_ms": [], "total_ms": []}
+        for _ in range(repeat):
+            result = enrol_by_reference(det, "bench", refs, recent, generic=generic)
+            for key in parts:
+                parts[key].append(result.timings[key])
+        folder = Path(tempfile.mkdtemp())
+        try:
+            registry = TargetRegistry(det, folder, generic=generic, recent=recent)
+            med, _ = _median_ms(lambda: registry.enrol_references("bench", refs), repeat)  # noqa: B023
+        finally:
+            shutil.rmtree(folder)
+        cells = " | ".join(f"{statistics.median(v):.2f}" for v in parts.values())
+        print(f"| {label} | {cells} | {med:.2f} |")
+
+
+def _cache_cost(repeat: int, frames, detectors) -> None:
+    n = max(60, repeat * 8)
+    print(
+        f"\n| recent-frames cache, per detection (median of {n}, interleaved) | detect ms | "
+        "detect_kept + keep ms | added ms | kept bytes/frame |"
+    )
+    print("|---|---|---|---|---|")
+    for label, det in detectors.items():
+        recent = RecentFrames(32)
+        plain, kept = [], []
+        for i in range(n):
+            f = frames[i % len(frames)]
+            start = time.perf_counter()
+            det.detect(f)
+            mid = time.perf_counter()
+            recent.keep("r1", f, det.detect_kept(f))
+            end = time.perf_counter()
+            plain.append((mid - start) * 1000.0)
+            kept.append((end - mid) * 1000.0)
+        entry = recent.get("r1", frames[0].frame_id)
+        assert entry is not None
+        p, k = statistics.median(plain), statistics.median(kept)
+        diffs = statistics.median(b - a for a, b in zip(plain, kept, strict=True))
+        print(f"| {label} | {p:.2f} | {k:.2f} | {diffs:+.3f} | {entry.nbytes} |")
+    det = detectors["no target loaded"]
+    analysis = det.detect_kept(frames[0])
+    keep_only = _median_ms(lambda: RecentFrames(32).keep("r1", frames[0], analysis), n)[0]
+    human = [i for i, d in enumerate(analysis.detection.domains) if d.is_human]
+
+    def eager() -> None:
+        for i in human:
+            x0, y0, x1, y1 = analysis.detection.domains[i].box
+            det.colour_histogram(frames[0].color[y0 : y1 + 1, x0 : x1 + 1][analysis.masks[i]])
+
+    eager_ms = _median_ms(eager, n)[0]
+    whole = frames[0].color.nbytes + frames[0].depth.size * 4  # colour + int32 gated labels
+    print(
+        f"\nkeep() alone (copying {len(human)} person box(es)): {keep_only:.3f} ms; alternatives: "
+        f"eager histograms of the {len(human)} human domain(s) {eager_ms:.2f} ms per frame, "
+        f"whole colour + gated labels {whole} bytes per frame"
+    )
+    bound = RecentFrames(32, 64 * 1024 * 1024)
+    for robot in range(8):
+        for i in range(32):
+            f = frames[i % len(frames)]
+            bound.keep(f"r{robot}", replace(f, frame_id=f"{robot}-{i}"), analysis)
+    stats = bound.stats()
+    print(
+        f"bound: 8 robots x 32 frames, no target loaded -> {stats['frames']} frames kept, "
+        f"{stats['bytes'] / 2**20:.1f} MiB (limit {stats['max_bytes'] / 2**20:.0f} MiB), "
+        f"{stats['evicted']} evicted"
+    )
 
 
 if __name__ == "__main__":

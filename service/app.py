@@ -5,7 +5,9 @@
 1. loads the detector once (``load_detector``, with every target profile of
    ``<models>/targets/``; a bad model file stops the start-up with the model's own message) and
    the target registry (``service.targets.TargetRegistry``), which replaces ``state.detector``
-   (and the Zenoh front end's) each time a target is enrolled or deleted,
+   (and the Zenoh front end's) each time a target is enrolled or deleted and holds the recently
+   detected frames (``service.recent.RecentFrames``, ``enrol_cache_*`` settings) that HTTP and
+   Zenoh detections fill for enrolment by reference,
 2. starts the Zenoh front end (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is
    off: it is imported only then, so an HTTP-only service never imports zenoh,
 3. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
@@ -85,9 +87,13 @@ def _load_detector(settings: Settings) -> Detector:
 
 def _load_targets(settings: Settings, detector: Detector) -> Any:
     from service.core.loading import default_models_dir
+    from service.recent import RecentFrames
     from service.targets import TargetRegistry
 
-    return TargetRegistry.for_models_dir(detector, settings.models_dir or default_models_dir())
+    recent = None
+    if settings.enrol_cache_frames > 0:
+        recent = RecentFrames(settings.enrol_cache_frames, settings.enrol_cache_bytes)
+    return TargetRegistry.for_models_dir(detector, settings.models_dir or default_models_dir(), recent=recent)
 
 
 def _start_zenoh(state: ServiceState) -> Any:

@@ -64,6 +64,17 @@ class Settings(BaseSettings):
         8, ge=1, le=1024, description="HTTP detections admitted at once (running + waiting); more get 503"
     )
 
+    # enrolment by reference
+    enrol_cache_frames: int = Field(
+        32,
+        ge=0,
+        le=4096,
+        description="recently detected frames kept per robot for enrolment by reference (0: off)",
+    )
+    enrol_cache_bytes: int = Field(
+        64 * MIB, ge=64 * 1024, le=16 * 1024 * MIB, description="bytes all robots' kept frames may take"
+    )
+
     # logs
     log_level: LogLevel = "INFO"
     log_format: LogFormat = Field("text", description="text, or json (one object per line)")

@@ -25,6 +25,14 @@ id of a domain (as ``/v1/detect`` numbers them for that frame).
   (§5.1: own class 0.8-1.0, the other 0-0.2), m = 2, one eq 7 update with the two classes
   balanced (each class carries half the total weight); see the measurement there.
 
+Enrolment by reference (:func:`enrol_by_reference`)
+---------------------------------------------------
+An example may also be a *reference* ``(robot, frame_id, domain_id)`` to a domain of a frame
+the service detected recently (over Zenoh from ``robot``, or over HTTP as robot ``"http"``
+when the detection was given a frame id): its histogram comes from what detection kept of the
+frame (:class:`service.recent.RecentFrames`), so nothing is uploaded or detected again.  Only
+human domains can be referred to; the default negatives are as above.
+
 The running set (:class:`TargetRegistry`)
 ----------------------------------------
 Enrolments and deletions are serialised by a lock.  Each builds a *new*
@@ -71,6 +79,7 @@ from service.core.models import (
     colour_feature_spec,
     save_model,
 )
+from service.recent import CachedDomain, CachedFrame, RecentFrames
 
 __all__ = [
     "DEFAULT_THRESHOLD",
@@ -79,6 +88,7 @@ __all__ = [
     "EnrolmentError",
     "EnrolmentResult",
     "Example",
+    "FrameRef",
     "GenericNegatives",
     "TargetRegistry",
     "build_generic_negatives",
@@ -87,8 +97,10 @@ __all__ = [
     "decode_mask",
     "encode_enrolment",
     "enrol",
+    "enrol_by_reference",
     "enrolment_to_dict",
     "load_generic_negatives",
+    "parse_references",
     "profile_summary",
     "shipped_generic_negatives",
     "target_info",
@@ -108,8 +120,9 @@ Role = Literal["positive", "negative"]
 
 
 class EnrolmentError(ValueError):
-    """An enrolment refused: ``code`` (``bad_name``, ``bad_example``, ``not_found``,
-    ``conflict``) and a message naming the example (``index``, 0-based among its role)."""
+    """An enrolment refused: ``code`` (``bad_name``, ``bad_request``, ``bad_example``,
+    ``unknown_frame``, ``not_found``, ``conflict``) and a message naming the example
+    (``index``, 0-based among its role)."""
 
     def __init__(self, message: str, *, code: str = "bad_example", index: int | None = None) -> None:
         super().__init__(message)
@@ -518,6 +531,45 @@ def enrol(
                 )
         else:
             given.append(chosen.histogram)
+    return _train(
+        detector,
+        name,
+        _Collected(positives, given, same_frame, records, warnings),
+        generic=generic,
+        threshold=threshold,
+        command=command,
+        update=update,
+        balance=balance,
+        start=start,
+    )
+
+
+@dataclass
+class _Collected:
+    """The histograms and records an enrolment gathered from its examples."""
+
+    positives: list[np.ndarray]
+    given: list[np.ndarray]  # negatives given as examples
+    same_frame: list[np.ndarray]  # the other human domains of the positives' frames
+    records: list[dict[str, Any]]
+    warnings: list[str]
+
+
+def _train(
+    detector: Detector,
+    name: str,
+    collected: _Collected,
+    *,
+    generic: GenericNegatives | None,
+    threshold: float,
+    command: str,
+    update: Update,
+    balance: bool,
+    start: float,
+) -> EnrolmentResult:
+    """Train on what the examples gave and build the detector that includes the target."""
+    positives, given, same_frame = collected.positives, collected.given, collected.same_frame
+    records, warnings = collected.records, collected.warnings
     if not positives:
         raise EnrolmentError("no positive example: give at least one")
     analysed = time.perf_counter()
@@ -531,7 +583,7 @@ def enrol(
         negatives = same_frame + ([] if generic is None else list(generic.histograms))
         counts["negatives"] = {"given": 0, "same_frame_humans": len(same_frame), "generic": n_generic}
     provenance: dict[str, Any] = {
-        "data": f"enrolled from {len(examples)} example(s) in "
+        "data": f"enrolled from {len(records)} example(s) in "
         f"{len({r['frame_id'] for r in records})} frame id(s)",
         "counts": counts,
         "examples": records,
@@ -569,6 +621,180 @@ def enrol(
         "total_ms": (done - start) * 1000.0,
     }
     return EnrolmentResult(model, new_detector, replaced, timings, tuple(warnings))
+
+
+# --------------------------------------------------------------------------------------------
+# enrolment by reference: domains of recently detected frames
+# --------------------------------------------------------------------------------------------
+
+REFERENCE_KEYS = frozenset({"robot", "frame_id", "domain_id"})
+BODY_KEYS = frozenset({"examples", "negatives", "threshold"})
+
+
+@dataclass(frozen=True)
+class FrameRef:
+    """A domain of a frame the service detected recently: ``robot`` (``"http"`` for HTTP
+    detections), the frame's ``frame_id`` and the ``domain_id`` its result reported."""
+
+    robot: str
+    frame_id: str
+    domain_id: int
+    role: Role = "positive"
+
+
+def parse_references(data: Any) -> tuple[list[FrameRef], float | None]:
+    """The JSON enrolment by reference, ``{"examples": [{"robot", "frame_id", "domain_id"}, ...],
+    "negatives": [...] (optional), "threshold": t (optional)}``, as references (positives first)
+    and the threshold; :class:`EnrolmentError` ``bad_request`` when malformed."""
+
+    def bad(message: str) -> EnrolmentError:
+        return EnrolmentError(f"enrolment by reference: {message}", code="bad_request")
+
+    if not isinstance(data, dict):
+        raise bad('expected a JSON object {"examples": [{"robot", "frame_id", "domain_id"}, ...]}')
+    unknown = sorted(set(data) - BODY_KEYS)
+    if unknown:
+        raise bad(f"unknown key(s) {', '.join(unknown)}; expected {', '.join(sorted(BODY_KEYS))}")
+    threshold = data.get("threshold")
+    if threshold is not None and (isinstance(threshold, bool) or not isinstance(threshold, (int, float))):
+        raise bad(f"threshold must be a number in [0, 1] or null, got {threshold!r}")
+    refs: list[FrameRef] = []
+    for key, role in (("examples", "positive"), ("negatives", "negative")):
+        entries = data.get(key, [] if key == "negatives" else None)
+        if entries is None and key == "negatives":
+            entries = []
+        if not isinstance(entries, list) or (role == "positive" and not entries):
+            raise bad(
+                f"{key!r} must be a list of {{robot, frame_id, domain_id}}"
+                + (" with at least one entry" if role == "positive" else "")
+            )
+        for i, entry in enumerate(entries):
+            what = f"{key}[{i}]"
+            if not isinstance(entry, dict) or set(entry) != REFERENCE_KEYS:
+                raise bad(f"{what}: expected exactly the keys robot, frame_id and domain_id, got {entry!r}")
+            robot, frame_id, domain_id = entry["robot"], entry["frame_id"], entry["domain_id"]
+            if not (isinstance(robot, str) and robot and isinstance(frame_id, str) and frame_id):
+                raise bad(f"{what}: robot and frame_id must be non-empty strings")
+            if isinstance(domain_id, bool) or not isinstance(domain_id, int):
+                raise bad(f"{what}: domain_id must be an integer, got {domain_id!r}")
+            refs.append(FrameRef(robot, frame_id, domain_id, role))  # type: ignore[arg-type]
+    if len(refs) > MAX_EXAMPLES:
+        raise bad(f"{len(refs)} examples is more than the limit of {MAX_EXAMPLES}")
+    seen: dict[tuple[str, str, int], str] = {}
+    for ref in refs:
+        key3 = (ref.robot, ref.frame_id, ref.domain_id)
+        if seen.get(key3, ref.role) != ref.role:
+            raise bad(
+                f"domain {ref.domain_id} of {ref.robot}/{ref.frame_id} is both a positive and a negative"
+            )
+        seen[key3] = ref.role
+    return refs, None if threshold is None else float(threshold)
+
+
+def _cached_histogram(detector: Detector, domain: CachedDomain) -> np.ndarray:
+    if domain.histogram is not None:
+        return domain.histogram
+    assert domain.crop is not None and domain.mask is not None
+    return detector.colour_histogram(domain.crop[domain.mask])
+
+
+def enrol_by_reference(
+    detector: Detector,
+    name: str,
+    refs: Sequence[FrameRef],
+    recent: RecentFrames,
+    *,
+    generic: GenericNegatives | None = None,
+    threshold: float = DEFAULT_THRESHOLD,
+    command: str = "service.targets.enrol_by_reference",
+    update: Update = "single",
+    balance: bool = True,
+) -> EnrolmentResult:
+    """Learn ``name`` from domains of recently detected frames (``recent``), as :func:`enrol`
+    does from uploaded examples: the referenced domain's histogram is the one detection took;
+    without negatives, the other human domains of the positives' frames plus ``generic``.
+
+    Errors (:class:`EnrolmentError`): ``unknown_frame`` for a frame not (or no longer) cached;
+    ``bad_example`` for a frame kept without colour, a domain id the frame did not report, or
+    a domain not judged human (only human domains' colours are kept).
+    """
+    check_name(name)
+    if not (isinstance(threshold, (int, float)) and 0.0 <= float(threshold) <= 1.0):
+        raise EnrolmentError(f"threshold must lie in [0, 1], got {threshold!r}", code="bad_request")
+    if not any(r.role == "positive" for r in refs):
+        raise EnrolmentError("no positive example: give at least one")
+    if len(refs) > MAX_EXAMPLES:
+        raise EnrolmentError(f"{len(refs)} examples is more than the limit of {MAX_EXAMPLES}")
+    start = time.perf_counter()
+    collected = _Collected([], [], [], [], [])
+    counters = {"positive": 0, "negative": 0}
+    frames: dict[tuple[str, str], CachedFrame] = {}
+    for ref in refs:  # resolve every reference before using any (one snapshot of each frame)
+        index = counters[ref.role]
+        counters[ref.role] += 1
+        what = f"{ref.role} example {index} ({ref.robot}/{ref.frame_id} domain {ref.domain_id})"
+        entry = frames.get((ref.robot, ref.frame_id)) or recent.get(ref.robot, ref.frame_id)
+        if entry is None:
+            raise EnrolmentError(
+                f"{what}: frame {ref.frame_id!r} of robot {ref.robot!r} is not among the recently detected "
+                f"frames ({recent.describe()}): it was evicted, or never detected with that frame id; "
+                "refer to a newer frame, or upload the frame with a mask",
+                code="unknown_frame",
+                index=index,
+            )
+        frames[(ref.robot, ref.frame_id)] = entry
+        if not entry.has_colour:
+            raise EnrolmentError(
+                f"{what}: the frame was detected without a colour image; enrolment learns colours",
+                index=index,
+            )
+        n = len(entry.domains)
+        if not 0 <= ref.domain_id < n:
+            raise EnrolmentError(
+                f"{what}: domain {ref.domain_id} does not exist; the frame has {n} gated domains "
+                + (f"(ids 0..{n - 1})" if n else "(none)"),
+                index=index,
+            )
+        domain = entry.domains[ref.domain_id]
+        if not domain.is_human:
+            raise EnrolmentError(
+                f"{what}: domain {ref.domain_id} is not judged human (membership {domain.human:.3f}); "
+                "targets are searched among humans only, and only their colours are kept",
+                index=index,
+            )
+        histogram = _cached_histogram(detector, domain)
+        (collected.positives if ref.role == "positive" else collected.given).append(histogram)
+        collected.records.append(
+            {
+                "role": ref.role,
+                "robot": ref.robot,
+                "frame_id": ref.frame_id,
+                "selected_by": "reference",
+                "domain_id": ref.domain_id,
+                "domain_pixels": domain.pixel_count,
+                "human": round(domain.human, 4),
+                "is_human": domain.is_human,
+            }
+        )
+    if not collected.given:  # the other humans of the positives' frames, each once
+        chosen = {(r.robot, r.frame_id, r.domain_id) for r in refs if r.role == "positive"}
+        for (robot, frame_id), entry in frames.items():
+            if not any(r.role == "positive" and (r.robot, r.frame_id) == (robot, frame_id) for r in refs):
+                continue
+            for i, domain in enumerate(entry.domains):
+                if domain.is_human and (robot, frame_id, i) not in chosen:
+                    collected.same_frame.append(_cached_histogram(detector, domain))
+    return _train(
+        detector,
+        name,
+        collected,
+        generic=generic,
+        threshold=threshold,
+        command=command,
+        update=update,
+        balance=balance,
+        start=start,
+    )
 
 
 def decode_mask(data: bytes, name: str = "mask") -> np.ndarray:
@@ -646,8 +872,10 @@ class TargetRegistry:
         *,
         generic: GenericNegatives | None = None,
         listeners: Sequence[Callable[[Detector], None]] = (),
+        recent: RecentFrames | None = None,
     ) -> None:
         self._detector = detector
+        self.recent = recent  # the recently detected frames, for enrolment by reference
         self.directory = targets_dir(Path(models_dir))
         self.generic = generic
         self._listeners = list(listeners)
@@ -655,12 +883,14 @@ class TargetRegistry:
         self.fixed = frozenset(n for n in detector.targets if not self.path(n).is_file())
 
     @classmethod
-    def for_models_dir(cls, detector: Detector, models_dir: Path) -> TargetRegistry:
+    def for_models_dir(
+        cls, detector: Detector, models_dir: Path, *, recent: RecentFrames | None = None
+    ) -> TargetRegistry:
         """A registry with the generic negatives found for ``models_dir``
         (:func:`shipped_generic_negatives`)."""
         path = shipped_generic_negatives(models_dir)
         generic = None if path is None else load_generic_negatives(path, detector.config)
-        return cls(detector, models_dir, generic=generic)
+        return cls(detector, models_dir, generic=generic, recent=recent)
 
     @property
     def detector(self) -> Detector:
@@ -700,12 +930,7 @@ class TargetRegistry:
         """Learn ``name``, write its profile, then publish the detector that includes it."""
         check_name(name)
         with self._lock:
-            if name in self.fixed:
-                raise EnrolmentError(
-                    f"target {name!r} is loaded from a fixed model file, not enrolled; it cannot be replaced "
-                    "at run time",
-                    code="conflict",
-                )
+            self._check_not_fixed(name)
             result = enrol(
                 self._detector, name, examples, generic=self.generic, threshold=threshold, command=command
             )
@@ -720,6 +945,48 @@ class TargetRegistry:
             extra={"target": name},
         )
         return result
+
+    def enrol_references(
+        self,
+        name: str,
+        refs: Sequence[FrameRef],
+        *,
+        threshold: float = DEFAULT_THRESHOLD,
+        command: str = "service.targets",
+    ) -> EnrolmentResult:
+        """As :meth:`enrol`, from domains of recently detected frames (:func:`enrol_by_reference`)."""
+        check_name(name)
+        if self.recent is None:
+            raise EnrolmentError(
+                "enrolment by reference is off: the service keeps no recent frames (enrol_cache_frames=0); "
+                "upload the frames instead",
+                code="unknown_frame",
+            )
+        recent = self.recent
+        with self._lock:
+            self._check_not_fixed(name)
+            result = enrol_by_reference(
+                self._detector, name, refs, recent, generic=self.generic, threshold=threshold, command=command
+            )
+            save_model(result.model, self.path(name))  # atomic; a failure leaves the old file
+            self._publish(result.detector)
+        log.info(
+            "target %s %s from %d reference(s) in %.1f ms",
+            name,
+            "replaced" if result.replaced else "enrolled",
+            len(refs),
+            result.timings["total_ms"],
+            extra={"target": name},
+        )
+        return result
+
+    def _check_not_fixed(self, name: str) -> None:
+        if name in self.fixed:
+            raise EnrolmentError(
+                f"target {name!r} is loaded from a fixed model file, not enrolled; it cannot be replaced "
+                "at run time",
+                code="conflict",
+            )
 
     def delete(self, name: str) -> None:
         """Remove ``name``'s profile file, then publish the detector without it."""

@@ -13,7 +13,10 @@ key                               who                         payload
 ``<prefix>/targets/<name>/enrol``  service queryable          query: enrolment payload
                                                               (``service.targets.encode_enrolment``:
                                                               ``FCME`` header + wire frames +
-                                                              masks); reply: JSON enrolment, or
+                                                              masks), or by reference a JSON
+                                                              object (first non-blank byte
+                                                              ``{``), as ``POST /v1/targets``;
+                                                              reply: JSON enrolment, or
                                                               ``reply_err`` + error
 ``<prefix>/targets/<name>/delete`` service queryable          no payload; reply ``{"deleted"}``
 ================================  ==========================  ===================================
@@ -22,7 +25,11 @@ One subscriber on ``<prefix>/*/frame`` serves every robot, one queryable on
 ``<prefix>/*/detect`` answers request/reply and one on ``<prefix>/targets/*/*`` enrols and
 deletes targets (when the front end is given a ``TargetRegistry``).  An enrolment payload is
 limited to ``max_frame_bytes`` in all, as an HTTP body is; its frames go through the same
-checks as ``/v1/detect``'s.  The registry publishes each new detector to the front end
+checks as ``/v1/detect``'s.  By reference, the payload is ``{"examples": [{"robot", "frame_id",
+"domain_id"}, ...], "negatives": [...], "threshold": t}`` naming domains of frames the service
+detected recently: every frame with a frame id that comes in on ``<prefix>/<robot>/frame`` or
+``.../detect`` is kept under ``<robot>`` (``service.recent``; robot ``http`` holds the HTTP
+detections).  The registry publishes each new detector to the front end
 (``set_detector``): the next frame is detected with the new target set.
 
 Concurrency
@@ -49,8 +56,9 @@ codes (also the metrics' ``reason``), shared with HTTP where they mean the same:
 ``bad_frame`` (undecodable wire bytes or an invalid frame), ``payload_too_large``,
 ``bad_request`` (a query without payload, or on a wildcard key), ``busy`` (query backlog
 full), ``too_many_robots``, ``not_ready`` (shutting down) and ``internal``; enrolment adds
-``bad_name``, ``bad_example`` (empty mask, no such domain, no colour), ``not_found`` and
-``conflict``.
+``bad_name``, ``bad_example`` (empty mask, no such domain, not a human domain, no colour),
+``unknown_frame`` (a reference to a frame that is not, or no longer, among the recent ones),
+``not_found`` and ``conflict``.
 
 Notes
 -----
@@ -598,7 +606,7 @@ class ZenohFront:
     def _process_frame(self, robot: str, received: _Received) -> None:
         waited_ms = (time.perf_counter() - received.received) * 1000.0
         try:
-            payload = self._detect(received.payload)
+            payload = self._detect(received.payload, robot)
         except _Rejected as rejected:
             self._count_error(robot, rejected.code)
             log.warning(
@@ -616,10 +624,11 @@ class ZenohFront:
             if self.metrics is not None:
                 self.metrics.result_published(robot, {**timings, "zenoh_wait_ms": waited_ms})
 
-    def _detect(self, data: bytes) -> tuple[bytes, dict[str, float]]:
+    def _detect(self, data: bytes, robot: str) -> tuple[bytes, dict[str, float]]:
         """Wire bytes -> encoded result and the stage timings; raises :class:`_Rejected`.
 
         The timings are the detector's (as in the result) plus ``decode_ms`` for the metrics.
+        A frame with a frame id is kept among the registry's recent frames under ``robot``.
         """
         start = time.perf_counter()
         try:
@@ -634,7 +643,14 @@ class ZenohFront:
         try:
             frame = wire_to_frame(wire_frame)
             decode_ms = (time.perf_counter() - start) * 1000.0
-            detection = self.detector.detect(frame)  # read once: an enrolment may swap it
+            detector = self.detector  # read once: an enrolment may swap it
+            recent = None if self.targets is None else self.targets.recent
+            if recent is not None and frame.frame_id:
+                analysis = detector.detect_kept(frame)
+                recent.keep(robot, frame, analysis)
+                detection = analysis.detection
+            else:
+                detection = detector.detect(frame)
         except FrameError as exc:
             raise _Rejected("bad_frame", str(exc), frame_id) from None
         return wire.encode_result(detection_to_dict(detection)), {**detection.timings, "decode_ms": decode_ms}
@@ -729,7 +745,7 @@ class ZenohFront:
                     f"frame of {len(payload)} bytes exceeds the limit of "
                     f"{self.options.max_frame_bytes} bytes",
                 )
-            result, timings = self._detect(payload.to_bytes())
+            result, timings = self._detect(payload.to_bytes(), robot)
         except _Rejected as rejected:
             self._count_error(robot, rejected.code)
             log.warning(
@@ -756,7 +772,7 @@ class ZenohFront:
         return (parts[0], parts[1]) if len(parts) == 2 else None
 
     def _answer_target(self, query: zenoh.Query, name: str, action: str) -> None:
-        from service.targets import EnrolmentError, decode_enrolment, enrolment_to_dict
+        from service.targets import EnrolmentError, decode_enrolment, enrolment_to_dict, parse_references
 
         opts = self.options
         try:
@@ -784,13 +800,22 @@ class ZenohFront:
                         data, max_bytes=opts.max_frame_bytes, max_pixels=opts.max_frame_pixels
                     )
 
-                examples, threshold = decode_enrolment(payload.to_bytes(), decode)
-                result = self.targets.enrol(
-                    name,
-                    examples,
-                    threshold=0.65 if threshold is None else threshold,
-                    command=f"zenoh {opts.prefix}/targets/{name}/enrol",
-                )
+                data = payload.to_bytes()
+                command = f"zenoh {opts.prefix}/targets/{name}/enrol"
+                if data.lstrip()[:1] == b"{":  # by reference: JSON (the upload starts with b"FCME")
+                    try:
+                        body = json.loads(data)
+                    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                        raise _Rejected("bad_request", f"enrolment by reference: not JSON ({exc})") from None
+                    refs, threshold = parse_references(body)
+                    result = self.targets.enrol_references(
+                        name, refs, threshold=0.65 if threshold is None else threshold, command=command
+                    )
+                else:
+                    examples, threshold = decode_enrolment(data, decode)
+                    result = self.targets.enrol(
+                        name, examples, threshold=0.65 if threshold is None else threshold, command=command
+                    )
                 reply = json.dumps(enrolment_to_dict(result)).encode()
         except EnrolmentError as exc:
             self._reject_target(query, _Rejected(exc.code, str(exc)))

@@ -41,13 +41,16 @@ from service.core.loading import load_detector
 from service.core.models import load_model
 from service.core.results import detection_to_dict
 from service.frames import frame_from_wire
+from service.recent import ENTRY_OVERHEAD, RecentFrames
 from service.settings import Settings
 from service.targets import (
     EnrolmentError,
     Example,
+    FrameRef,
     TargetRegistry,
     decode_enrolment,
     encode_enrolment,
+    enrol,
     load_generic_negatives,
     pennfudan_person_pixels,
     shipped_generic_negatives,
@@ -514,6 +517,208 @@ def test_zenoh_enrolment_while_frames_flow(
     assert set(names) <= {frozenset(), frozenset({"navy"})}
     assert names[0] == frozenset() and names[-1] == frozenset({"navy"})
     assert (models_dir / "targets" / "navy.json").is_file()
+
+
+# --------------------------------------------------------------------------------------------
+# enrolment by reference: domains of recently detected frames
+# --------------------------------------------------------------------------------------------
+
+
+def test_recent_frames_are_bounded_by_count_and_bytes(detector: Detector, depth_frame: Frame) -> None:
+    frame = replace(depth_frame, color=np.full((*depth_frame.shape, 3), 90, np.uint8))
+    analysis = detector.detect_kept(frame)
+    recent = RecentFrames(max_frames=3)
+    for i in range(5):
+        recent.keep("r1", replace(frame, frame_id=f"a{i}"), analysis)
+    recent.keep("r2", replace(frame, frame_id="a0"), analysis)
+    assert recent.keep("r1", replace(frame, frame_id=""), analysis) is None  # nothing could refer to it
+    assert [recent.get("r1", f"a{i}") is not None for i in range(5)] == [False, False, True, True, True]
+    assert recent.get("r2", "a0") is not None and recent.stats()["evicted"] == 2
+    size = recent.get("r1", "a4").nbytes  # type: ignore[union-attr]
+    assert size > ENTRY_OVERHEAD  # no target loaded: the human domain's colour box is kept
+    # the byte bound evicts the oldest frame of any robot
+    small = RecentFrames(max_frames=32, max_bytes=int(2.5 * size))
+    for robot, i in [("r1", 0), ("r2", 0), ("r1", 1)]:
+        small.keep(robot, replace(frame, frame_id=f"b{i}"), analysis)
+    stats = small.stats()
+    assert stats["frames"] == 2 and stats["bytes"] <= small.max_bytes
+    assert small.get("r1", "b0") is None and small.get("r2", "b0") is not None
+    # a frame without colour is kept as such, tiny
+    recent.keep("r3", replace(frame, color=None, frame_id="grey"), analysis)
+    kept = recent.get("r3", "grey")
+    assert kept is not None and not kept.has_colour and kept.nbytes < 2 * ENTRY_OVERHEAD
+
+
+@pytest.mark.shared_data
+def test_enrol_by_reference_matches_enrol_by_upload(
+    detector: Detector, paint: Any, person_mask: np.ndarray, models_dir: Path
+) -> None:
+    registry = TargetRegistry.for_models_dir(detector, models_dir, recent=RecentFrames(8))
+    assert registry.recent is not None
+    frames = [paint(TARGET, seed) for seed in range(3)]
+    for f in frames:
+        registry.recent.keep("r1", f, registry.detector.detect_kept(f))
+    refs = [FrameRef("r1", f.frame_id, 0) for f in frames]
+    by_ref = registry.enrol_references("navy", refs)
+    uploaded = enrol(detector, "navy", [Example(f, person_mask) for f in frames], generic=registry.generic)
+    np.testing.assert_allclose(by_ref.model.centres, uploaded.model.centres, rtol=1e-9)
+    record = by_ref.model.provenance["examples"][0]
+    assert record["selected_by"] == "reference" and record["robot"] == "r1" and record["domain_id"] == 0
+    # with a target loaded, detection's own histograms are kept (13 floats, no colour box)
+    f = paint(TARGET_LATER, 1)
+    kept = registry.recent.keep("r1", f, registry.detector.detect_kept(f))
+    assert kept is not None and kept.domains[0].histogram is not None and kept.domains[0].crop is None
+    assert kept.nbytes < 2 * ENTRY_OVERHEAD
+
+
+def _refs(*examples: tuple[str, str, int], negatives: Any = None, **extra: Any) -> dict[str, Any]:
+    body: dict[str, Any] = {"examples": [{"robot": r, "frame_id": f, "domain_id": d} for r, f, d in examples]}
+    if negatives is not None:
+        body["negatives"] = [{"robot": r, "frame_id": f, "domain_id": d} for r, f, d in negatives]
+    return {**body, **extra}
+
+
+@pytest.mark.shared_data
+def test_http_enrol_by_reference_then_the_next_frame_carries_the_target(paint: Any, models_dir: Path) -> None:
+    settings = Settings(zenoh_enabled=False, models_dir=models_dir, enrol_cache_frames=3)
+    frame = paint(TARGET)
+    fields = {"intrinsics": _intrinsics(frame)}
+    with ThreadServer(create_app(settings)) as server, httpx.Client(base_url=server.url, timeout=30) as http:
+
+        def detect(f: Frame, frame_id: str | None) -> dict[str, Any]:
+            data = fields if frame_id is None else {**fields, "frame_id": frame_id}
+            files = _files([f], [None]) if f.color is not None else [("depth", ("d.png", _png(f.depth)))]
+            r = http.post("/v1/detect", files=files, data=data)
+            assert r.status_code == 200, r.text
+            return dict(r.json())
+
+        def enrol_json(name: str, body: Any) -> httpx.Response:
+            return http.post(f"/v1/targets/{name}", json=body)
+
+        for i in range(4):  # one more than the bound: http/t0 is evicted
+            result = detect(paint(TARGET, i), f"t{i}")
+            assert [d["is_human"] for d in result["domains"]][:1] == [True]
+        detect(paint(COMPANION, 9), "c0")  # evicts t1
+        detect(replace(paint(TARGET), color=None), "grey")  # evicts t2
+        detect(paint(TARGET, 5), None)  # no frame id: not kept
+        assert detect(paint(TARGET_LATER, 1), None)["domains"][0]["targets"] == {}
+        # kept now: t3, c0, grey
+        r = enrol_json("navy", _refs(("http", "t3", 0), negatives=[("http", "c0", 0)], threshold=0.6))
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert body["target"]["negatives"] == {"given": 1, "same_frame_humans": 0, "generic": 0}
+        assert body["target"]["threshold"] == 0.6 and body["timings"]["total_ms"] < 50
+        later = detect(paint(TARGET_LATER, 1), None)["domains"][0]
+        assert later["target_name"] == "navy" and later["targets"]["navy"]["is_target"], later
+        r = enrol_json("navy", _refs(("http", "t3", 0)))  # default negatives: generic (one person)
+        assert r.status_code == 200 and r.json()["replaced"] is True, r.text
+        assert r.json()["target"]["negatives"] == {"given": 0, "same_frame_humans": 0, "generic": 152}
+        assert not detect(paint(COMPANION_LATER, 2), None)["domains"][0]["is_target"]
+
+        cases = [
+            (enrol_json("navy", _refs(("http", "t0", 0))), 422, "unknown_frame", "last 3 detected frames"),
+            (enrol_json("navy", _refs(("r9", "t3", 0))), 422, "unknown_frame", "evicted, or never"),
+            (enrol_json("navy", _refs(("http", "grey", 0))), 422, "bad_example", "without a colour image"),
+            (enrol_json("navy", _refs(("http", "t3", 1))), 422, "bad_example", "not judged human"),
+            (enrol_json("navy", _refs(("http", "t3", 7))), 422, "bad_example", "domain 7 does not exist"),
+            (enrol_json("navy", {"examples": []}), 400, "bad_request", "at least one"),
+            (
+                enrol_json("navy", {"examples": [{"robot": "http", "frame_id": "t3"}]}),
+                400,
+                "bad_request",
+                "keys",
+            ),
+            (enrol_json("navy", {**_refs(("http", "t3", 0)), "mask": 1}), 400, "bad_request", "unknown key"),
+            (enrol_json("navy", _refs(("http", "t3", 0), threshold=2)), 400, "bad_request", "threshold"),
+            (
+                enrol_json("navy", _refs(("http", "t3", 0), negatives=[("http", "t3", 0)])),
+                400,
+                "bad_request",
+                "both a positive and a negative",
+            ),
+            (enrol_json("Bad%20Name", _refs(("http", "t3", 0))), 400, "bad_name", "a-z"),
+            (
+                http.post("/v1/targets/navy", content=b"{nope", headers={"content-type": "application/json"}),
+                400,
+                "bad_request",
+                "not JSON",
+            ),
+            (
+                http.post("/v1/targets/navy", content=b"x", headers={"content-type": "text/plain"}),
+                415,
+                "unsupported_media_type",
+                "application/json",
+            ),
+        ]
+        for response, status, code, words in cases:
+            assert response.status_code == status, response.text
+            error = response.json()["error"]
+            assert error["code"] == code and words in error["message"], error
+        # the failed enrolments left the profile in place
+        listed = http.get("/v1/targets").json()["targets"]
+        assert [t["name"] for t in listed] == ["navy"]
+        assert listed[0]["provenance"]["examples"][0] == {
+            "role": "positive",
+            "robot": "http",
+            "frame_id": "t3",
+            "selected_by": "reference",
+            "domain_id": 0,
+            "domain_pixels": listed[0]["provenance"]["examples"][0]["domain_pixels"],
+            "human": listed[0]["provenance"]["examples"][0]["human"],
+            "is_human": True,
+        }
+        spec = http.get("/openapi.json").json()
+        content = spec["paths"]["/v1/targets/{name}"]["post"]["requestBody"]["content"]
+        assert set(content) == {"multipart/form-data", "application/json"}
+
+
+@pytest.mark.shared_data
+def test_zenoh_enrol_by_reference_from_a_robots_frames(
+    detector: Detector, paint: Any, models_dir: Path
+) -> None:
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    registry = TargetRegistry.for_models_dir(detector, models_dir, recent=RecentFrames(4))
+    options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
+    results: queue.Queue[dict[str, Any]] = queue.Queue()
+    with ZenohFront(detector, options, targets=registry):
+        conf = zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)
+        with zenoh.open(conf) as robot:
+            robot.declare_subscriber(
+                "fcm/r1/detections", lambda s: results.put(json.loads(s.payload.to_bytes()))
+            )
+            publisher = robot.declare_publisher(
+                "fcm/r1/frame", congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            enrol_q = robot.declare_querier("fcm/targets/navy/enrol", timeout=WAIT)
+            deadline = time.monotonic() + WAIT
+            while not (enrol_q.matching_status.matching and publisher.matching_status.matching):
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+
+            def publish(frame: Frame) -> dict[str, Any]:
+                publisher.put(_wire(frame))
+                return results.get(timeout=WAIT)
+
+            for i in range(6):  # one at a time: each is detected (and kept) before the next
+                assert publish(replace(paint(TARGET, i), frame_id=f"k{i}"))["frame_id"] == f"k{i}"
+            (reply,) = list(enrol_q.get(payload=json.dumps(_refs(("r1", "k5", 0), ("r1", "k4", 0))).encode()))
+            assert reply.ok is not None, reply.err and reply.err.payload.to_bytes()
+            answer = json.loads(reply.ok.payload.to_bytes())
+            after = publish(replace(paint(TARGET_LATER, 1), frame_id="next"))["domains"][0]
+            (evicted,) = list(enrol_q.get(payload=json.dumps(_refs(("r1", "k0", 0))).encode()))
+            (not_human,) = list(enrol_q.get(payload=json.dumps(_refs(("r1", "k5", 1))).encode()))
+            (garbled,) = list(enrol_q.get(payload=b"{not json"))
+    assert answer["target"]["n_positives"] == 2 and answer["timings"]["total_ms"] < 50
+    assert after["target_name"] == "navy" and after["is_target"], after
+    for response, code, words in (
+        (evicted, "unknown_frame", "last 4 detected frames"),
+        (not_human, "bad_example", "not judged human"),
+        (garbled, "bad_request", "not JSON"),
+    ):
+        assert response.err is not None
+        error = json.loads(response.err.payload.to_bytes())["error"]
+        assert error["code"] == code and words in error["message"], error
+    assert registry.detector.targets["navy"].provenance["examples"][0]["frame_id"] == "k5"
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,7 +8,9 @@ Order of work, so that nothing unbounded happens before a check:
 3. the body, refused from its ``Content-Length`` or while streaming past ``max_body_bytes`` (413),
    or when it does not arrive within ``body_timeout_s`` (408);
 4. in a worker thread: decoding (400 ``bad_frame``, 413 past ``max_frame_pixels``), detection,
-   and the overlay PNG when asked for.
+   and the overlay PNG when asked for.  A frame with a frame id (the ``frame_id`` field, or the
+   wire frame's) is kept among the recent frames as robot ``"http"`` for enrolment by reference
+   (``POST /v1/targets/{name}`` with JSON; :mod:`service.recent`).
 """
 
 from __future__ import annotations
@@ -32,11 +34,13 @@ from service.core.frame import Frame, FrameError
 from service.core.overlay import draw_overlay
 from service.core.results import Detection, detection_to_dict
 from service.frames import FrameTooLarge, frame_from_upload, frame_from_wire
+from service.recent import RecentFrames
 
 from .deps import ReadyDetector, State
 from .errors import ApiError, error_responses
 from .pool import PoolBusy
 from .schemas import DetectResponse
+from .state import ServiceState
 
 __all__ = ["router"]
 
@@ -79,7 +83,11 @@ _MULTIPART_SCHEMA: dict[str, Any] = {
             "description": "camera pitch, degrees, down positive (with sensor_height)",
         },
         "roll": {"type": "number", "description": "camera roll, degrees (with sensor_height)"},
-        "frame_id": {"type": "string", "description": "carried into the result"},
+        "frame_id": {
+            "type": "string",
+            "description": 'carried into the result; with it the frame is kept (robot "http") for '
+            "enrolment by reference, POST /v1/targets/{name} with JSON",
+        },
     },
 }
 
@@ -198,13 +206,19 @@ async def _read_form(request: Request, body: bytes) -> dict[str, Any]:
 
 
 def _work(
-    detector: Detector, build: Callable[[], Frame], overlay: bool
+    detector: Detector, build: Callable[[], Frame], overlay: bool, recent: RecentFrames | None = None
 ) -> tuple[Detection, float, bytes | None]:
-    """Decode, detect and draw, in a worker thread; returns the decode time in ms."""
+    """Decode, detect (keeping the frame in ``recent`` when it has a frame id) and draw, in a
+    worker thread; returns the decode time in ms."""
     start = time.perf_counter()
     frame = build()
     decode_ms = (time.perf_counter() - start) * 1000.0
-    detection = detector.detect(frame)
+    if recent is not None and frame.frame_id:
+        analysis = detector.detect_kept(frame)
+        recent.keep(ROBOT, frame, analysis)
+        detection = analysis.detection
+    else:
+        detection = detector.detect(frame)
     png = None
     if overlay:
         ok, encoded = cv2.imencode(".png", draw_overlay(detection, frame.depth, frame.color)[:, :, ::-1])
@@ -212,6 +226,11 @@ def _work(
             raise RuntimeError("OpenCV could not encode the overlay PNG")
         png = encoded.tobytes()
     return detection, decode_ms, png
+
+
+def _recent(state: ServiceState) -> RecentFrames | None:
+    targets = state.targets
+    return None if targets is None else targets.recent
 
 
 @router.post(
@@ -255,7 +274,7 @@ async def detect(
                             frame_from_upload, **fields, max_pixels=settings.max_frame_pixels
                         )
                     detection, decode_ms, png = await pool.run(
-                        functools.partial(_work, detector, build, overlay == "png")
+                        functools.partial(_work, detector, build, overlay == "png", _recent(state))
                     )
                 finally:
                     metrics.inflight(ROBOT, -1)

@@ -52,9 +52,11 @@ _DESCRIPTIONS = {
     408: "The body did not arrive within body_timeout_s.",
     409: "The target comes from a fixed model file and cannot be changed at run time (code conflict).",
     413: "The body exceeds max_body_bytes or the frame exceeds max_frame_pixels.",
-    415: "Content-Type is neither multipart/form-data nor application/octet-stream.",
-    422: "A query parameter is invalid (validation_error), or an enrolment example is unusable "
-    "(bad_example: empty mask, no such domain, no colour, mask overlapping no domain).",
+    415: "Content-Type is not one the endpoint takes (multipart/form-data, or application/octet-stream "
+    "for /v1/detect, application/json for enrolment by reference).",
+    422: "A query parameter is invalid (validation_error), an enrolment example is unusable "
+    "(bad_example: empty mask, no such domain, not a human domain, no colour, mask overlapping no "
+    "domain), or a referenced frame is not among the recent frames kept (unknown_frame).",
     503: "Not ready (code not_ready), or every detection place is taken (code busy; see Retry-After).",
 }
 

@@ -9,11 +9,20 @@ fields instead of masks; optional negatives the same way (``negative_depth``, ``
 positive then negative example; default: the depth file's name).  It takes a place in the
 detection pool like a detection, and the profile replaces any earlier one of that name only
 once it is trained and written: detections running meanwhile keep the previous target set.
+
+By reference, ``POST /v1/targets/{name}`` takes ``application/json`` ``{"examples": [{"robot",
+"frame_id", "domain_id"}, ...], "negatives": [...] (optional), "threshold": t (optional)}``:
+domains of frames the service detected recently (robot ``"http"`` for ``/v1/detect`` calls
+given a ``frame_id``; a Zenoh robot's name for its frames), as their results numbered them.
+Nothing is uploaded or detected again (:mod:`service.recent`).  A frame no longer kept gets
+422 ``unknown_frame``; a domain that does not exist or is not human, or a frame without
+colour, 422 ``bad_example``.
 """
 
 from __future__ import annotations
 
 import functools
+import json
 import logging
 from typing import Any
 
@@ -34,6 +43,7 @@ from service.targets import (
     check_name,
     decode_mask,
     enrolment_to_dict,
+    parse_references,
     target_info,
 )
 
@@ -54,9 +64,31 @@ FLOOR_FIELDS = ("floor_plane", "sensor_height", "pitch", "roll")
 TEXT_FIELDS = ("intrinsics", *FLOOR_FIELDS, "threshold")
 REPEATED_TEXT = ("frame_id", "domain_id", "negative_domain_id")
 FILE_FIELDS = tuple(f"{p}{k}" for p in ROLES.values() for k in ("depth", "color", "mask"))
-STATUS = {"bad_name": 400, "bad_request": 400, "bad_example": 422, "not_found": 404, "conflict": 409}
+STATUS = {
+    "bad_name": 400,
+    "bad_request": 400,
+    "bad_example": 422,
+    "unknown_frame": 422,
+    "not_found": 404,
+    "conflict": 409,
+}
+JSON = "application/json"
+MAX_JSON_BYTES = 64 * 1024  # 32 references take about 3 kB
 
 _FILE = {"type": "array", "items": {"type": "string", "format": "binary"}}
+FRAME_REFERENCE_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "required": ["robot", "frame_id", "domain_id"],
+    "additionalProperties": False,
+    "properties": {
+        "robot": {
+            "type": "string",
+            "description": 'the Zenoh robot that sent the frame, or "http" for a /v1/detect call',
+        },
+        "frame_id": {"type": "string", "description": "the frame id of that frame's result"},
+        "domain_id": {"type": "integer", "description": "the person's domain id in that result"},
+    },
+}
 _REQUEST_BODY: dict[str, Any] = {
     "required": True,
     "description": "Examples of the target person: the i-th depth, color and mask (or domain_id) "
@@ -106,7 +138,39 @@ _REQUEST_BODY: dict[str, Any] = {
                     },
                 },
             }
-        }
+        },
+        JSON: {
+            "schema": {
+                "type": "object",
+                "description": "Enrolment by reference: domains of frames the service detected recently "
+                "(the last enrol_cache_frames frames with a frame id of each robot; HTTP detections are "
+                'robot "http"). Nothing is uploaded or detected again.',
+                "required": ["examples"],
+                "additionalProperties": False,
+                "properties": {
+                    "examples": {
+                        "type": "array",
+                        "minItems": 1,
+                        "items": FRAME_REFERENCE_SCHEMA,
+                        "description": "the target person, one human domain per example",
+                    },
+                    "negatives": {
+                        "type": "array",
+                        "items": FRAME_REFERENCE_SCHEMA,
+                        "description": "optional: people who are not the target; default: the other "
+                        "humans of the examples' frames plus the generic negatives",
+                    },
+                    "threshold": {"type": "number", "description": "decision threshold, default 0.65"},
+                },
+            },
+            "example": {
+                "examples": [
+                    {"robot": "r1", "frame_id": "r1-000412", "domain_id": 0},
+                    {"robot": "r2", "frame_id": "r2-000398", "domain_id": 2},
+                ],
+                "threshold": 0.65,
+            },
+        },
     },
 }
 
@@ -223,6 +287,20 @@ def _threshold(text: str | None) -> float:
     return value
 
 
+def _enrol_references(registry: TargetRegistry, name: str, body: bytes) -> EnrolmentResult:
+    try:
+        data = json.loads(body)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ApiError(400, "bad_request", f"enrolment by reference: the body is not JSON ({exc})") from None
+    refs, threshold = parse_references(data)
+    return registry.enrol_references(
+        name,
+        refs,
+        threshold=_threshold(None if threshold is None else str(threshold)),
+        command=f"POST /v1/targets/{name}",
+    )
+
+
 def _enrol_work(
     registry: TargetRegistry, name: str, fields: dict[str, Any], settings: Settings
 ) -> EnrolmentResult:
@@ -248,18 +326,25 @@ async def enrol_target(name: str, request: Request, state: State, registry: Read
         except EnrolmentError as exc:
             raise _error(exc) from None
         media = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
-        if media != MULTIPART:
+        if media not in (MULTIPART, JSON):
             raise ApiError(
                 415,
                 "unsupported_media_type",
-                f"expected {MULTIPART} (files depth, color, mask; fields intrinsics, ...), "
+                f"expected {MULTIPART} (files depth, color, mask; fields intrinsics, ...) or {JSON} "
+                '(by reference: {"examples": [{"robot", "frame_id", "domain_id"}]}), '
                 f"found {media or 'no Content-Type'}",
             )
         try:
             async with pool.place():
-                body = await _read_body(request, settings.max_body_bytes, settings.body_timeout_s)
-                fields = await _read_examples(request, body)
-                result = await pool.run(functools.partial(_enrol_work, registry, name, fields, settings))
+                if media == JSON:
+                    limit = min(settings.max_body_bytes, MAX_JSON_BYTES)
+                    body = await _read_body(request, limit, settings.body_timeout_s)
+                    work = functools.partial(_enrol_references, registry, name, body)
+                else:
+                    body = await _read_body(request, settings.max_body_bytes, settings.body_timeout_s)
+                    fields = await _read_examples(request, body)
+                    work = functools.partial(_enrol_work, registry, name, fields, settings)
+                result = await pool.run(work)
         except PoolBusy as exc:
             raise ApiError(503, "busy", f"busy: {exc}; retry shortly", headers={"Retry-After": "1"}) from None
         except FrameTooLarge as exc:

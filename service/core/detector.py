@@ -256,7 +256,14 @@ class Detector:
         """``detect`` plus every gated domain's mask and colour histogram (for enrolment)."""
         return self._run(frame, analyse=True)
 
-    def _run(self, frame: Frame, *, analyse: bool) -> Analysis:
+    def detect_kept(self, frame: Frame) -> Analysis:
+        """``detect`` plus what it computed anyway: every gated domain's mask and the histograms
+        of the human domains when targets are loaded and the frame has colour (``None``
+        elsewhere).  Unlike :meth:`analyse` it does no extra work; the service caches its
+        output for enrolment by reference (:mod:`service.recent`)."""
+        return self._run(frame, analyse=False, keep=True)
+
+    def _run(self, frame: Frame, *, analyse: bool, keep: bool = False) -> Analysis:
         config = self.config
         timings: dict[str, float] = {}
         seg = segment_frame(frame, config, timings)
@@ -323,4 +330,5 @@ class Detector:
             shape=frame.shape,
             n_domains=seg.labelling.n_domains,
         )
-        return Analysis(detection, tuple(masks) if analyse else (), tuple(histograms) if analyse else ())
+        kept = analyse or keep
+        return Analysis(detection, tuple(masks) if kept else (), tuple(histograms) if kept else ())
