@@ -58,6 +58,7 @@ import struct
 import tempfile
 import threading
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -109,8 +110,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DEFAULT_THRESHOLD = 0.65  # §6.2, Fig. 8(b)
-TARGET_FUZZINESS = 2.0  # §5.1: m = 2.0 for the colour feature
+DEFAULT_THRESHOLD = DetectorConfig().target_threshold  # 0.65, §6.2, Fig. 8(b)
+TARGET_FUZZINESS = DetectorConfig().target_fuzziness  # 2.0, §5.1: m for the colour feature
 MAX_EXAMPLES = 32  # positives + negatives of one enrolment
 GENERIC_NEGATIVES_FORMAT = "fcm-people/colour-histograms"
 GENERIC_NEGATIVES_FILE = "generic_negatives.json"
@@ -351,8 +352,6 @@ def train_target(
     if balance:
         weight = np.where(y == 0, len(X) / (2.0 * len(pos)), len(X) / (2.0 * len(neg)))
     fcm = FuzzyCMeans(2, m=TARGET_FUZZINESS, update=update, random_state=seed, max_iter=100)
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a non-converged run is still usable
         fcm.fit(X, y, sample_weight=weight)

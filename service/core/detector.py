@@ -282,11 +282,9 @@ class Detector:
         # membership per target from it.
         histograms: list[np.ndarray | None] = [None] * len(indices)
         if frame.color is not None and (analyse or (self.targets and is_human.any())):
-            lut = self.colour_lut
             for i in range(len(indices)) if analyse else np.flatnonzero(is_human):
                 x0, y0, x1, y1 = boxes[i]
-                pixels = frame.color[y0 : y1 + 1, x0 : x1 + 1][masks[i]]
-                histograms[i] = fuzzy_colour_histogram(pixels, m=config.colour_fuzziness, lut=lut)
+                histograms[i] = self.colour_histogram(frame.color[y0 : y1 + 1, x0 : x1 + 1][masks[i]])
         matches: list[dict[str, TargetMatch]] = [{} for _ in indices]
         scored = [i for i in range(len(indices)) if is_human[i] and histograms[i] is not None]
         if scored and self.targets:
@@ -296,8 +294,9 @@ class Detector:
                     matches[i][name] = TargetMatch(float(value), bool(value >= model.threshold))
         lap("colour_ms")
 
-        gated_runs = seg.labelling.runs.subset(seg.stats.domain[seg.gated])
-        centroids = np.stack([gated_runs.sum(a) for a in (seg.points.x, seg.points.y, seg.points.z)], axis=1)
+        centroids = np.stack(
+            [seg.gated_runs.sum(a) for a in (seg.points.x, seg.points.y, seg.points.z)], axis=1
+        )
         domains = []
         for i, index in enumerate(indices):
             x0, y0, x1, y1 = boxes[i]

@@ -14,7 +14,7 @@ Conventions (used by every stage):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -141,7 +141,6 @@ class Frame:
     floor: FloorPlane | None = None
     frame_id: str = ""
     timestamp: float | None = None
-    extra: dict[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         depth = self.depth
