@@ -18,6 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from service.cli_arguments import add_floor_arguments, add_model_arguments
 from service.core.frame import FloorPlane, Frame, FrameError, Intrinsics
 from service.core.models import ModelError
 
@@ -166,22 +167,9 @@ def _add_enrol(commands: argparse._SubParsersAction) -> None:
     enrol.add_argument("--negative-mask", action="append", help="negative example mask (repeat)")
     enrol.add_argument("--negative-domain-id", type=int, action="append", help="negative example domain id")
     enrol.add_argument("--intrinsics", required=True, help="fx,fy,cx,cy in pixels")
-    enrol.add_argument("--floor-plane", help="a,b,c,d of the floor plane in the camera frame, metres")
-    enrol.add_argument("--sensor-height", type=float, help="camera height above the floor, metres")
-    enrol.add_argument("--pitch", type=float, default=0.0, help="camera pitch, degrees (down is positive)")
-    enrol.add_argument("--roll", type=float, default=0.0, help="camera roll, degrees")
+    add_floor_arguments(enrol)
     enrol.add_argument("--threshold", type=float, default=0.65, help="decision threshold (default 0.65)")
-    enrol.add_argument(
-        "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
-    )
-    enrol.add_argument(
-        "--pipeline",
-        "--mode",
-        dest="mode",
-        choices=["default", "paper"],
-        default="default",
-        help="pipeline variant",
-    )
+    add_model_arguments(enrol, target=False)
     enrol.add_argument("--json", action="store_true", help="print the enrolment as JSON")
     enrol.set_defaults(handler=_enrol)
 
@@ -279,24 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     detect.add_argument("--depth", help="16-bit depth image in millimetres (PNG or TIFF)")
     detect.add_argument("--color", help="colour image registered to the depth image (PNG or JPEG)")
     detect.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels (estimated from a PCD when omitted)")
-    detect.add_argument("--floor-plane", help="a,b,c,d of the floor plane in the camera frame, metres")
-    detect.add_argument("--sensor-height", type=float, help="camera height above the floor, metres")
-    detect.add_argument("--pitch", type=float, default=0.0, help="camera pitch, degrees (down is positive)")
-    detect.add_argument("--roll", type=float, default=0.0, help="camera roll, degrees")
+    add_floor_arguments(detect)
     detect.add_argument("--json", action="store_true", help='print {"domains": [...]} as JSON')
     detect.add_argument("--overlay", help="write an overlay PNG of the contours and memberships")
-    detect.add_argument(
-        "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
-    )
-    detect.add_argument(
-        "--pipeline",
-        "--mode",
-        dest="mode",
-        choices=["default", "paper"],
-        default="default",
-        help="pipeline variant",
-    )
-    detect.add_argument("--target", help="target colour model file")
+    add_model_arguments(detect)
     detect.set_defaults(handler=_detect)
 
     train = commands.add_parser("train", help="train the shape models from ../shared/data")

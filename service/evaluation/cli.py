@@ -10,6 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from service.cli_arguments import add_model_arguments
+
 __all__ = ["add_dataset_parser", "add_evaluate_parser", "dataset_command", "evaluate_command"]
 
 
@@ -26,18 +28,7 @@ def add_evaluate_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
         "detector alone, cross-validated as 'fcm-people train' does.",
     )
     evaluate.add_argument("dataset", help="data set folder (holding dataset.json)")
-    evaluate.add_argument(
-        "--pipeline",
-        "--mode",
-        dest="mode",
-        choices=["default", "paper"],
-        default="default",
-        help="pipeline variant",
-    )
-    evaluate.add_argument(
-        "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
-    )
-    evaluate.add_argument("--target", help="target colour model file")
+    add_model_arguments(evaluate)
     evaluate.add_argument("--out", help="where to write the results (default: DATASET/evaluation/MODE)")
     evaluate.add_argument("--folds", type=int, default=5, help="cross-validation folds (silhouette sets)")
     evaluate.add_argument("--seed", type=int, default=0, help="cross-validation seed (silhouette sets)")
