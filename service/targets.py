@@ -927,23 +927,13 @@ class TargetRegistry:
         command: str = "service.targets",
     ) -> EnrolmentResult:
         """Learn ``name``, write its profile, then publish the detector that includes it."""
-        check_name(name)
-        with self._lock:
-            self._check_not_fixed(name)
-            result = enrol(
-                self._detector, name, examples, generic=self.generic, threshold=threshold, command=command
-            )
-            save_model(result.model, self.path(name))  # atomic; a failure leaves the old file
-            self._publish(result.detector)
-        log.info(
-            "target %s %s from %d example(s) in %.1f ms",
+        return self._learn(
             name,
-            "replaced" if result.replaced else "enrolled",
-            len(examples),
-            result.timings["total_ms"],
-            extra={"target": name},
+            lambda detector: enrol(
+                detector, name, examples, generic=self.generic, threshold=threshold, command=command
+            ),
+            f"{len(examples)} example(s)",
         )
-        return result
 
     def enrol_references(
         self,
@@ -962,18 +952,28 @@ class TargetRegistry:
                 code="unknown_frame",
             )
         recent = self.recent
+        return self._learn(
+            name,
+            lambda detector: enrol_by_reference(
+                detector, name, refs, recent, generic=self.generic, threshold=threshold, command=command
+            ),
+            f"{len(refs)} reference(s)",
+        )
+
+    def _learn(self, name: str, train: Callable[[Detector], EnrolmentResult], what: str) -> EnrolmentResult:
+        """Train under the lock, write the profile atomically, then publish the new detector; a
+        failure anywhere before the swap leaves the old profile and detector in place."""
+        check_name(name)
         with self._lock:
             self._check_not_fixed(name)
-            result = enrol_by_reference(
-                self._detector, name, refs, recent, generic=self.generic, threshold=threshold, command=command
-            )
-            save_model(result.model, self.path(name))  # atomic; a failure leaves the old file
+            result = train(self._detector)
+            save_model(result.model, self.path(name))
             self._publish(result.detector)
         log.info(
-            "target %s %s from %d reference(s) in %.1f ms",
+            "target %s %s from %s in %.1f ms",
             name,
             "replaced" if result.replaced else "enrolled",
-            len(refs),
+            what,
             result.timings["total_ms"],
             extra={"target": name},
         )

@@ -82,7 +82,7 @@ import threading
 import time
 import weakref
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -91,6 +91,7 @@ from typing import Any, Protocol
 import zenoh
 
 from client import wire
+from client.zenoh_sender import zenoh_config  # one config builder for robots and service
 from service.core.detector import Detector
 from service.core.frame import FrameError
 from service.core.results import detection_to_dict
@@ -192,32 +193,6 @@ def _options_from_settings(settings: Any) -> ZenohOptions:
         max_frame_bytes=settings.max_body_bytes,
         max_frame_pixels=settings.max_frame_pixels,
     )
-
-
-def zenoh_config(
-    *,
-    mode: str | None = None,
-    connect: Sequence[str] = (),
-    listen: Sequence[str] = (),
-    config_file: str | Path | None = None,
-    overrides: Mapping[str, Any] | None = None,
-) -> zenoh.Config:
-    """A zenoh ``Config``: the json5 file (or zenoh's defaults), then the given overrides.
-
-    Without a file and without ``mode`` the mode is ``peer`` (as ``Settings`` documents).
-    """
-    conf = zenoh.Config.from_file(str(config_file)) if config_file is not None else zenoh.Config()
-    if mode is None and config_file is None:
-        mode = "peer"
-    if mode is not None:
-        conf.insert_json5("mode", json.dumps(mode))
-    if connect:
-        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    if listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    for key, value in (overrides or {}).items():
-        conf.insert_json5(key, json.dumps(value))
-    return conf
 
 
 # --------------------------------------------------------------------------------------------
