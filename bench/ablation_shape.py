@@ -60,7 +60,7 @@ def main() -> None:
         ("- head-and-shoulder crops", default, DEFAULT_METHOD, ()),
         ("- 20+60 prototypes (balanced single update)", default, single, HEAD_AND_SHOULDER_CROPS),
         (
-            "- order weighting 1/|k|",
+            "- order weighting 1/abs(k)",
             replace(default, order_weight_power=0.0),
             DEFAULT_METHOD,
             HEAD_AND_SHOULDER_CROPS,
