@@ -7,7 +7,10 @@ multipart PNG files.
 Prints client-side p50 / p90 / min, and the server's own detection time for comparison.
 Prints figures only; it never asserts (the issue's target is HTTP raw <= 12 ms p50).
 
-    python bench/bench_http.py [--runs 50]
+    python bench/bench_http.py [--runs 50] [--processes N]
+
+With ``--processes N`` the service detects in N worker processes (``fcm-people serve
+--processes N``); the RSS of the whole process tree (service + workers) is printed at the end.
 """
 
 from __future__ import annotations
@@ -24,6 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
 from servers import ServeProcess  # noqa: E402
+
+sys.path.insert(0, str(REPO / "bench"))
+from bench_zenoh import tree_rss_mb  # noqa: E402
 
 from client.wire import encode_frame  # noqa: E402
 from service.core.io import read_color_image, read_depth_image  # noqa: E402
@@ -60,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--runs", type=int, default=50)
+    parser.add_argument(
+        "--processes", type=int, default=0, help="detection worker processes (0: detect in the threads)"
+    )
     args = parser.parse_args(argv)
 
     depth, color = read_depth_image(DEPTH), read_color_image(RGB)
@@ -70,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     octet = {"content-type": "application/octet-stream"}
 
     with (
-        ServeProcess(["--no-zenoh", "--log-level", "warning"]) as server,
+        ServeProcess(["--no-zenoh", "--log-level", "warning", "--processes", str(args.processes)]) as server,
         httpx.Client(base_url=server.url, timeout=30) as client,
     ):
         print(f"POST /v1/detect on office1 640x480, {args.runs} sequential requests, loopback, keep-alive")
@@ -106,6 +115,12 @@ def main(argv: list[str] | None = None) -> int:
             health[i] = (time.perf_counter() - start) * 1000.0
         print(
             f"  {'GET /healthz':<26} {'':8}  p50 {statistics.median(health):6.2f} ms  (HTTP overhead floor)"
+        )
+        assert server._proc is not None
+        rss, hwm, count, pss = tree_rss_mb(server._proc.pid)
+        print(
+            f"  process tree ({count} processes): RSS {rss:.0f} MB, PSS {pss:.0f} MB, "
+            f"summed peak (VmHWM) {hwm:.0f} MB"
         )
     return 0
 

@@ -5,6 +5,7 @@ and a robot peer here.  Prints figures beside the targets; never asserts.
 
     python bench/bench_zenoh.py                 # 60 s at 30 fps, then the throughput run
     python bench/bench_zenoh.py --seconds 10 --robots 4 --workers 2
+    python bench/bench_zenoh.py --processes 2    # detection in 2 worker processes
 
 Phases
 ------
@@ -14,7 +15,8 @@ Phases
    run with a null detector (returns no domains at once) gives the front end's own share.
 2. throughput: ``--robots`` robots, each publishing its next frame as soon as its previous
    result arrives (closed loop), for ``--throughput-seconds``: results per second.
-3. memory: VmRSS and VmHWM (peak) of the service process.
+3. memory: VmRSS and VmHWM (peak) of the service process, and of its whole process tree
+   (the service plus its detection processes with ``--processes N``).
 """
 
 from __future__ import annotations
@@ -72,19 +74,25 @@ class NullDetector:
         return Detection(domains=(), timings={"total_ms": 0.0}, frame_id=frame.frame_id, shape=frame.shape)
 
 
-def serve(endpoint: str, workers: int, null: bool) -> None:
+def serve(endpoint: str, workers: int, null: bool, processes: int = 0) -> None:
     from service.core.loading import load_detector
+    from service.processes import DetectionProcesses
     from service.zenoh_front import ZenohFront, ZenohOptions
 
     detector: Any = NullDetector() if null else load_detector()
     options = ZenohOptions(
         mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, workers=workers, query_workers=1
     )
-    with ZenohFront(detector, options) as front:
-        print("ready", flush=True)
-        sys.stdin.read()  # until the parent closes our stdin
-        stats = front.stats
-        print(f"stats received={stats.frames_received} dropped={stats.frames_dropped}", file=sys.stderr)
+    pool = None if null or processes < 1 else DetectionProcesses(processes).start()  # before the session
+    try:
+        with ZenohFront(detector, options, processes=pool) as front:
+            print("ready", flush=True)
+            sys.stdin.read()  # until the parent closes our stdin
+            stats = front.stats
+            print(f"stats received={stats.frames_received} dropped={stats.frames_dropped}", file=sys.stderr)
+    finally:
+        if pool is not None:
+            pool.close()
 
 
 def rss_mb(pid: int) -> tuple[float, float]:
@@ -95,8 +103,44 @@ def rss_mb(pid: int) -> tuple[float, float]:
     return int(fields["VmRSS"].split()[0]) / 1024, int(fields["VmHWM"].split()[0]) / 1024
 
 
+def tree_pids(pid: int) -> list[int]:
+    """``pid`` and all its descendants (from /proc/<pid>/task/*/children)."""
+    pids, todo = [], [pid]
+    while todo:
+        current = todo.pop()
+        pids.append(current)
+        for task in Path(f"/proc/{current}/task").glob("*"):
+            try:
+                todo += [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                pass
+    return pids
+
+
+def pss_mb(pid: int) -> float:
+    """Proportional set size (shared pages divided among the processes sharing them)."""
+    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+        if line.startswith("Pss:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def tree_rss_mb(pid: int) -> tuple[float, float, int, float]:
+    """Summed VmRSS and VmHWM of ``pid``'s process tree, how many processes it has, and its
+    summed PSS (RSS counts shared pages once per process, so its sum overstates; PSS does not)."""
+    total, peak, pss, pids = 0.0, 0.0, 0.0, tree_pids(pid)
+    for p in pids:
+        try:
+            rss, hwm = rss_mb(p)
+            pss += pss_mb(p)
+        except OSError:
+            continue
+        total, peak = total + rss, peak + hwm
+    return total, peak, len(pids), pss
+
+
 class Service:
-    def __init__(self, workers: int, null: bool = False) -> None:
+    def __init__(self, workers: int, null: bool = False, processes: int = 0) -> None:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
@@ -104,6 +148,8 @@ class Service:
         cmd = [sys.executable, __file__, "--serve", self.endpoint, "--workers", str(workers)]
         if null:
             cmd.append("--null")
+        if processes:
+            cmd += ["--processes", str(processes)]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         assert self.proc.stdout is not None
         line = self.proc.stdout.readline()
@@ -243,17 +289,23 @@ def main() -> None:
     parser.add_argument("--throughput-seconds", type=float, default=20.0)
     parser.add_argument("--robots", type=int, default=4, help="robots in the throughput run")
     parser.add_argument("--workers", type=int, default=2, help="service worker threads")
+    parser.add_argument(
+        "--processes", type=int, default=0, help="detection worker processes (0: detect in the threads)"
+    )
     parser.add_argument("--serve", metavar="ENDPOINT", help=argparse.SUPPRESS)
     parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.serve:
-        serve(args.serve, args.workers, args.null)
+        serve(args.serve, args.workers, args.null, args.processes)
         return
 
     frame = office_frame()
     size = len(encode(frame, "f0"))
     print(f"frame: office1 {frame.shape[1]}x{frame.shape[0]} depth + colour, {size / 1e6:.2f} MB on the wire")
-    print(f"host: {os.cpu_count()} CPUs; service: {args.workers} workers, peer mode, loopback TCP + shm")
+    print(
+        f"host: {os.cpu_count()} CPUs; service: {args.workers} workers, {args.processes} detection "
+        "processes, peer mode, loopback TCP + shm"
+    )
 
     null_seconds = min(args.seconds, 10.0)
     service = Service(args.workers, null=True)
@@ -262,12 +314,14 @@ def main() -> None:
     finally:
         service.close()
 
-    service = Service(args.workers)
+    service = Service(args.workers, processes=args.processes)
     try:
         rss_idle = rss_mb(service.proc.pid)
+        tree_idle = tree_rss_mb(service.proc.pid)
         real = latency_run(service.endpoint, frame, args.fps, args.seconds)
         tp = throughput_run(service.endpoint, frame, args.robots, args.throughput_seconds)
         rss, hwm = rss_mb(service.proc.pid)
+        tree = tree_rss_mb(service.proc.pid)
     finally:
         service.close()
 
@@ -293,6 +347,11 @@ def main() -> None:
     row("RSS after start", rss_idle[0], "-", "MB")
     row("RSS at the end", rss, f"<= {TARGETS['rss_mb']:g} MB", "MB")
     row("peak RSS (VmHWM)", hwm, f"<= {TARGETS['rss_mb']:g} MB", "MB")
+    print(f"   process tree ({tree[2]} processes: service + detection processes)")
+    row("tree RSS after start", tree_idle[0], "-", "MB")
+    row("tree RSS at the end", tree[0], f"<= {TARGETS['rss_mb']:g} MB", "MB")
+    row("tree PSS at the end (shared pages split)", tree[3], f"<= {TARGETS['rss_mb']:g} MB", "MB")
+    row("tree peak RSS (sum of VmHWM)", tree[1], f"<= {TARGETS['rss_mb']:g} MB", "MB")
 
 
 if __name__ == "__main__":

@@ -8,10 +8,13 @@
    (and the Zenoh front end's) each time a target is enrolled or deleted and holds the recently
    detected frames (``service.recent.RecentFrames``, ``enrol_cache_*`` settings) that HTTP and
    Zenoh detections fill for enrolment by reference,
-2. starts the Zenoh front end (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is
+2. with ``detect_processes`` > 0, spawns the detection processes
+   (``service.processes.DetectionProcesses``, each loading its own detector; a registry
+   listener bumps their target-set version after each enrolment), before any Zenoh session,
+3. starts the Zenoh front end (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is
    off: it is imported only then, so an HTTP-only service never imports zenoh,
-3. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
-   stopped pool) and the detection pool.
+4. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
+   stopped pool), the detection processes and the detection pool.
 
 ``run(settings)`` configures logging and serves the app with uvicorn (one process; Zenoh must
 not be opened before a fork, so there are no uvicorn workers).
@@ -96,6 +99,19 @@ def _load_targets(settings: Settings, detector: Detector) -> Any:
     return TargetRegistry.for_models_dir(detector, settings.models_dir or default_models_dir(), recent=recent)
 
 
+def _start_processes(settings: Settings) -> Any:
+    from service.processes import DetectionProcesses
+
+    return DetectionProcesses(
+        settings.detect_processes,
+        settings.models_dir,
+        settings.mode,
+        settings.target,
+        max_frame_bytes=settings.max_body_bytes,
+        max_frame_pixels=settings.max_frame_pixels,
+    ).start()
+
+
 def _start_zenoh(state: ServiceState) -> Any:
     try:
         from service.zenoh_front import ZenohFront
@@ -107,7 +123,9 @@ def _start_zenoh(state: ServiceState) -> Any:
             "(FCM_PEOPLE_ZENOH_ENABLED=false) for HTTP only"
         ) from None
     assert state.detector is not None
-    front = ZenohFront(state.detector, state.settings, state.metrics, targets=state.targets)
+    front = ZenohFront(
+        state.detector, state.settings, state.metrics, targets=state.targets, processes=state.processes
+    )
     front.start()
     return front
 
@@ -121,6 +139,9 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     state.targets = await asyncio.to_thread(_load_targets, settings, detector)
     state.targets.add_listener(lambda new: setattr(state, "detector", new))
     state.detector = detector
+    if settings.detect_processes > 0:  # spawned before the Zenoh session is opened (never fork after)
+        state.processes = await asyncio.to_thread(_start_processes, settings)
+        state.targets.add_listener(state.processes.targets_changed)
     state.pool = DetectionPool(settings.workers, settings.max_inflight)
     log.info(
         "models loaded in %.0f ms (mode %s, targets: %s)",
@@ -139,7 +160,11 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
             await asyncio.to_thread(state.zenoh.close)
             state.zenoh = None
         pool, state.pool, state.detector, state.targets = state.pool, None, None, None
-        await asyncio.to_thread(pool.shutdown)
+        processes, state.processes = state.processes, None
+        if processes is not None:  # first, so that a thread waiting on a worker is answered
+            await asyncio.to_thread(processes.close)
+        if pool is not None:
+            await asyncio.to_thread(pool.shutdown)
         log.info("stopped")
 
 

@@ -197,6 +197,7 @@ _SERVE_FLAGS = {
     "max_frame_pixels": "max_frame_pixels",
     "body_timeout": "body_timeout_s",
     "workers": "workers",
+    "processes": "detect_processes",
     "max_inflight": "max_inflight",
     "log_level": "log_level",
     "log_format": "log_format",
@@ -249,6 +250,11 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
     limits.add_argument("--max-frame-pixels", type=int, help="largest H*W of a frame (default 4096*4096)")
     limits.add_argument("--body-timeout", type=float, help="seconds to wait for a request body (default 30)")
     limits.add_argument("--workers", type=int, help="detection threads (default 2)")
+    limits.add_argument(
+        "--processes",
+        type=int,
+        help="detection worker processes (0: detect in the threads; default from the settings)",
+    )
     limits.add_argument("--max-inflight", type=int, help="HTTP detections admitted at once (default 8)")
     logs = serve.add_argument_group("logs")
     logs.add_argument("--log-level", help="DEBUG, INFO (default), WARNING or ERROR")

@@ -94,8 +94,8 @@ from client import wire
 from client.zenoh_sender import zenoh_config  # one config builder for robots and service
 from service.core.detector import Detector
 from service.core.frame import FrameError
-from service.core.results import detection_to_dict
-from service.frames import FrameTooLarge, frame_from_wire, wire_to_frame
+from service.frames import FrameTooLarge, frame_from_wire
+from service.processes import WorkerFailed, run_detection
 
 __all__ = [
     "LatestFrameSlots",
@@ -353,14 +353,24 @@ class ZenohFront:
         ``frame_received``, ``frame_dropped``, ``error`` and ``result_published`` are called.
     targets : service.targets.TargetRegistry, optional
         Enables the enrolment queryable; the front end subscribes to its detector changes.
+    processes : service.processes.DetectionProcesses, optional
+        Detect in these worker processes (started before the session is opened) instead of
+        in the worker threads; the threads then only wait for them.
 
     Use ``start()`` then ``close()`` (or ``with ZenohFront(...) as front:``).
     """
 
     def __init__(
-        self, detector: Detector, settings: Any, metrics: _Metrics | None = None, *, targets: Any = None
+        self,
+        detector: Detector,
+        settings: Any,
+        metrics: _Metrics | None = None,
+        *,
+        targets: Any = None,
+        processes: Any = None,
     ) -> None:
         self.detector = detector
+        self.processes = processes  # service.processes.DetectionProcesses, or None: detect here
         self.options = ZenohOptions.from_settings(settings)
         self.metrics = metrics
         self.targets = targets
@@ -604,31 +614,27 @@ class ZenohFront:
 
         The timings are the detector's (as in the result) plus ``decode_ms`` for the metrics.
         A frame with a frame id is kept among the registry's recent frames under ``robot``.
+        Detection goes through :func:`service.processes.run_detection` (in this thread, or in
+        a detection process when the front end was given ``processes``).
         """
-        start = time.perf_counter()
         try:
-            wire_frame = wire.decode_frame(
-                data, max_bytes=self.options.max_frame_bytes, max_pixels=self.options.max_frame_pixels
+            outcome = run_detection(
+                data,
+                robot,
+                detector=self.detector,  # read once: an enrolment may swap it
+                recent=None if self.targets is None else self.targets.recent,
+                processes=self.processes,
+                max_bytes=self.options.max_frame_bytes,
+                max_pixels=self.options.max_frame_pixels,
             )
-        except wire.WireTooLarge as exc:
-            raise _Rejected("payload_too_large", str(exc)) from None
-        except wire.WireError as exc:  # HTTP answers these as bad_frame too (service.frames)
-            raise _Rejected("bad_frame", str(exc)) from None
-        frame_id = wire_frame.frame_id
-        try:
-            frame = wire_to_frame(wire_frame)
-            decode_ms = (time.perf_counter() - start) * 1000.0
-            detector = self.detector  # read once: an enrolment may swap it
-            recent = None if self.targets is None else self.targets.recent
-            if recent is not None and frame.frame_id:
-                analysis = detector.detect_kept(frame)
-                recent.keep(robot, frame, analysis)
-                detection = analysis.detection
-            else:
-                detection = detector.detect(frame)
-        except FrameError as exc:
-            raise _Rejected("bad_frame", str(exc), frame_id) from None
-        return wire.encode_result(detection_to_dict(detection)), {**detection.timings, "decode_ms": decode_ms}
+        except FrameTooLarge as exc:
+            raise _Rejected("payload_too_large", str(exc), getattr(exc, "frame_id", None)) from None
+        except FrameError as exc:  # HTTP answers these as bad_frame too (service.frames)
+            raise _Rejected("bad_frame", str(exc), getattr(exc, "frame_id", None)) from None
+        except WorkerFailed as exc:
+            log.error("zenoh detection failed: %s", exc, extra={"robot": robot})
+            raise _Rejected("internal", f"internal error: {exc}") from None
+        return outcome.result, {**outcome.timings, "decode_ms": outcome.decode_ms}
 
     def _put(self, key: str, payload: bytes) -> bool:
         session = self._session

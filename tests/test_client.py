@@ -199,7 +199,21 @@ def _installed(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
 
-@pytest.mark.skipif(not _installed("pyrealsense2"), reason="pyrealsense2 is not installed")
+def _loads(module: str) -> bool:
+    """Whether ``module`` imports (pyrealsense2 needs Debian's libusb-1.0-0, which .ci/run installs)."""
+    import importlib
+
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(
+    not _loads("pyrealsense2"),
+    reason="pyrealsense2 is not installed or cannot load (apt-get install libusb-1.0-0)",
+)
 def test_realsense_without_a_device_gives_one_clear_message() -> None:
     with pytest.raises(CaptureError, match="no RealSense camera found") as info:
         open_source("realsense").open()
@@ -214,6 +228,22 @@ def test_k4a_without_a_device_gives_one_clear_message(capfd: pytest.CaptureFixtu
         open_source("k4a").open()
     assert info.value.hint
     assert "Traceback" not in capfd.readouterr().err  # NumPy's own traceback print is held back
+
+
+def test_a_driver_missing_its_system_library_names_the_debian_package(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A real module that fails to load the way pyrealsense2 does on a machine without libusb.
+    (tmp_path / "fake_usb_driver.py").write_text(
+        'raise ImportError("libusb-1.0.so.0: cannot open shared object file: No such file or directory")\n'
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from client.capture.base import import_driver
+
+    with pytest.raises(CaptureError, match="cannot be loaded") as info:
+        import_driver("fake_usb_driver", backend="realsense", hint="pip install pyrealsense2")
+    assert info.value.hint is not None
+    assert "apt-get install libusb-1.0-0" in info.value.hint and "pip install pyrealsense2" in info.value.hint
 
 
 def test_the_cli_reports_a_missing_device_in_one_line() -> None:

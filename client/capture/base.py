@@ -18,6 +18,7 @@ import contextlib
 import importlib
 import io
 import math
+import re
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -139,6 +140,10 @@ class FrameSource(Protocol):
     def close(self) -> None: ...
 
 
+# Shared libraries the PyPI drivers load but do not ship, and the Debian package providing each.
+_SYSTEM_LIBRARIES = {"libusb-1.0.so.0": "libusb-1.0-0", "libudev.so.1": "libudev1"}
+
+
 def import_driver(module: str, *, backend: str, hint: str) -> ModuleType:
     """Import a camera driver, or raise one :class:`CaptureError` naming the backend and the fix.
 
@@ -163,6 +168,14 @@ def import_driver(module: str, *, backend: str, hint: str) -> ModuleType:
                 f"and this environment has NumPy {np.__version__}",
                 "install numpy<2 in this environment (pip install 'numpy<2')",
             ) from None
+        library = re.search(r"(\S+\.so[.\d]*): cannot open shared object file", str(exc))
+        if library is not None:
+            package = _SYSTEM_LIBRARIES.get(library.group(1))
+            hint = (
+                f"install the system library {library.group(1)}"
+                + (f" (Debian/Ubuntu: apt-get install {package})" if package else "")
+                + f"; the driver itself: {hint}"
+            )
         causes = [f"{type(exc).__name__}: {exc}"]
         cause = exc.__cause__ or exc.__context__
         while cause is not None and len(causes) < 3:

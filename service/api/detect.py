@@ -7,7 +7,9 @@ Order of work, so that nothing unbounded happens before a check:
    beyond ``max_inflight``);
 3. the body, refused from its ``Content-Length`` or while streaming past ``max_body_bytes`` (413),
    or when it does not arrive within ``body_timeout_s`` (408);
-4. in a worker thread: decoding (400 ``bad_frame``, 413 past ``max_frame_pixels``), detection,
+4. in a worker thread (:func:`service.processes.run_detection`, which hands the frame to a
+   detection process when ``detect_processes`` > 0; a process that dies answers 500
+   ``internal``): decoding (400 ``bad_frame``, 413 past ``max_frame_pixels``), detection,
    and the overlay PNG when asked for.  A frame with a frame id (the ``frame_id`` field, or the
    wire frame's) is kept among the recent frames as robot ``"http"`` for enrolment by reference
    (``POST /v1/targets/{name}`` with JSON; :mod:`service.recent`).
@@ -18,22 +20,17 @@ from __future__ import annotations
 import asyncio
 import functools
 import logging
-import time
 from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
-import cv2
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from client.wire import encode_result
-from service.core.detector import Detector
 from service.core.frame import Frame, FrameError
-from service.core.overlay import draw_overlay
-from service.core.results import Detection, detection_to_dict
-from service.frames import FrameTooLarge, frame_from_upload, frame_from_wire
+from service.frames import FrameTooLarge, frame_from_upload
+from service.processes import WorkerFailed, run_detection
 from service.recent import RecentFrames
 
 from .deps import ReadyDetector, State
@@ -205,29 +202,6 @@ async def _read_form(request: Request, body: bytes) -> dict[str, Any]:
         await form.close()
 
 
-def _work(
-    detector: Detector, build: Callable[[], Frame], overlay: bool, recent: RecentFrames | None = None
-) -> tuple[Detection, float, bytes | None]:
-    """Decode, detect (keeping the frame in ``recent`` when it has a frame id) and draw, in a
-    worker thread; returns the decode time in ms."""
-    start = time.perf_counter()
-    frame = build()
-    decode_ms = (time.perf_counter() - start) * 1000.0
-    if recent is not None and frame.frame_id:
-        analysis = detector.detect_kept(frame)
-        recent.keep(ROBOT, frame, analysis)
-        detection = analysis.detection
-    else:
-        detection = detector.detect(frame)
-    png = None
-    if overlay:
-        ok, encoded = cv2.imencode(".png", draw_overlay(detection, frame.depth, frame.color)[:, :, ::-1])
-        if not ok:
-            raise RuntimeError("OpenCV could not encode the overlay PNG")
-        png = encoded.tobytes()
-    return detection, decode_ms, png
-
-
 def _recent(state: ServiceState) -> RecentFrames | None:
     targets = state.targets
     return None if targets is None else targets.recent
@@ -259,22 +233,27 @@ async def detect(
                 metrics.inflight(ROBOT, 1)
                 try:
                     body = await _read_body(request, settings.max_body_bytes, settings.body_timeout_s)
-                    build: Callable[[], Frame]
+                    source: bytes | Callable[[], Frame]
                     if media == OCTET_STREAM:
-                        build = functools.partial(
-                            frame_from_wire,
-                            body,
-                            max_bytes=settings.max_body_bytes,
-                            max_pixels=settings.max_frame_pixels,
-                        )
+                        source = body
                     else:
                         fields = await _read_form(request, body)
                         frame_id = fields.get("frame_id")
-                        build = functools.partial(
+                        source = functools.partial(
                             frame_from_upload, **fields, max_pixels=settings.max_frame_pixels
                         )
-                    detection, decode_ms, png = await pool.run(
-                        functools.partial(_work, detector, build, overlay == "png", _recent(state))
+                    outcome = await pool.run(
+                        functools.partial(
+                            run_detection,
+                            source,
+                            ROBOT,
+                            detector=detector,
+                            recent=_recent(state),
+                            processes=state.processes,
+                            max_bytes=settings.max_body_bytes,
+                            max_pixels=settings.max_frame_pixels,
+                            overlay=overlay == "png",
+                        )
                     )
                 finally:
                     metrics.inflight(ROBOT, -1)
@@ -285,19 +264,22 @@ async def detect(
             raise ApiError(413, "payload_too_large", str(exc), frame_id=frame_id) from None
         except FrameError as exc:
             raise ApiError(400, "bad_frame", str(exc), frame_id=frame_id) from None
+        except WorkerFailed as exc:
+            log.error("detect failed: %s", exc)
+            raise ApiError(500, "internal", f"internal error: {exc}", frame_id=frame_id) from None
     except ApiError as exc:
         if exc.code != "busy":  # a busy refusal is counted as a drop
             metrics.error(ROBOT, exc.code)
         log.info("detect refused: %s %s", exc.status, exc.message, extra={"code": exc.code})
         raise
-    metrics.result_published(ROBOT, {**detection.timings, "decode_ms": decode_ms})
+    metrics.result_published(ROBOT, {**outcome.timings, "decode_ms": outcome.decode_ms})
     log.debug(
         "detect %s: %d domains in %.1f ms",
-        detection.frame_id,
-        len(detection.domains),
-        detection.timings["total_ms"],
-        extra={"frame_id": detection.frame_id, "total_ms": detection.timings["total_ms"]},
+        outcome.frame_id,
+        outcome.n_domains,
+        outcome.timings["total_ms"],
+        extra={"frame_id": outcome.frame_id, "total_ms": outcome.timings["total_ms"]},
     )
-    if png is not None:
-        return Response(png, media_type="image/png")
-    return Response(encode_result(detection_to_dict(detection)), media_type="application/json")
+    if outcome.png is not None:
+        return Response(outcome.png, media_type="image/png")
+    return Response(outcome.result, media_type="application/json")

@@ -30,6 +30,7 @@ class ServiceState:
     detector: Detector | None = None
     zenoh: Any = None  # service.zenoh_front.ZenohFront when enabled and started
     targets: Any = None  # service.targets.TargetRegistry: swaps ``detector`` on enrolment
+    processes: Any = None  # service.processes.DetectionProcesses when detect_processes > 0
     not_ready_reason: str = "models are loading"
 
     def readiness(self) -> str | None:

@@ -1,0 +1,619 @@
+"""Detection in worker processes, and the one seam every detection path goes through.
+
+Why processes
+-------------
+``Detector.detect`` is numpy/OpenCV work that holds the GIL most of the time (about 8-20 ms a
+640x480 frame): two detection threads give no more frames per second than one.  With
+``detect_processes = N > 0`` the service starts N worker processes (the ``spawn`` start
+method: a fresh interpreter, never a fork of a process that has a Zenoh session open) in the
+lifespan, *before* the Zenoh session is opened; each loads its own :class:`Detector` from the
+model directory (``load_detector``, as the parent does).  The detection threads of HTTP and
+Zenoh stay as they are; each takes an idle worker, sends it the task and waits for the answer
+(waiting on a pipe releases the GIL), so at most one task is in flight per process and the
+existing bounds (threads, ``max_inflight``, latest-frame-wins slots, the query backlog) still
+hold.
+
+The seam
+--------
+:func:`run_detection` is what ``POST /v1/detect``, the Zenoh frame workers and the Zenoh
+queryable call.  It takes the frame as wire bytes (or, for multipart uploads, a function that
+builds the ``Frame``), detects it in this thread (``processes is None``: the threaded path) or
+in a worker process, keeps it among the recent frames (:mod:`service.recent`) when it has a
+frame id, and returns an :class:`Outcome`: the result already encoded as JSON
+(``client.wire.encode_result`` of ``detection_to_dict``), the detector's timings, the decode
+time and the overlay PNG when asked for.  Both paths give the same bytes except the timings.
+Bad frames raise :class:`~service.frames.FrameTooLarge` or :class:`~service.core.frame.FrameError`
+(with ``frame_id`` set when the frame id was known), in both paths.
+
+The protocol (no pickle)
+------------------------
+Over a ``multiprocessing`` pipe, as raw byte messages: a task is a small JSON header
+(``version``, ``keep``, ``overlay``) then the frame's wire bytes (``client.wire``); the reply
+is a JSON header (status, timings, decode time, frame id, and for the recent-frames cache each
+gated domain's human membership, decision, pixel count and -- for human domains of a frame
+with colour -- its 13-bin fuzzy colour histogram) then the encoded result and the optional
+PNG.  The worker computes the histograms of human domains that detection did not compute (no
+targets loaded), as :func:`service.recent.cached_frame` would at enrolment: measured 2.8 ms
+for the 46.7k-pixel person of ``tests/fixtures/person.pcd`` against a 10.7 ms ``detect_kept``
+(median of 50; 1.9 ms in ``bench/bench_targets.py``), and only for frames with a frame id and
+colour while no target is loaded (with targets, detection's own histograms are reused).  In
+exchange nothing but 13 floats per person crosses the pipe (not a ~0.3 MB colour box) and the
+cache keeps no crops.
+
+Targets
+-------
+:meth:`DetectionProcesses.targets_changed` is a :class:`~service.targets.TargetRegistry`
+listener: the registry writes (or removes) the profile file atomically and only then calls
+it, and it bumps the target-set version.  Every task carries the version current when it was
+sent; a worker whose version is older first reloads ``<models>/targets/*.json`` from disk (the
+fixed targets -- ``--target``, ``target-default.json`` -- stay), so the next frame after an
+enrolment carries the new target and no detection sees a half-written one.
+
+Failures
+--------
+A worker that dies (or does not answer within ``task_timeout_s``) is killed and replaced in
+the background; its task raises :class:`WorkerFailed` (HTTP 500 ``internal``, Zenoh
+``internal`` error payload / ``reply_err``), never a hang.  An unexpected exception inside the
+worker comes back as :class:`WorkerFailed` too, and the worker carries on.  :meth:`close`
+asks the workers to stop, then terminates and kills them, all within ``timeout``.  Workers
+ignore SIGINT (a Ctrl-C reaches the whole process group; the parent shuts them down), and
+exit on their own when the parent's end of the pipe closes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing
+import os
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from client import wire
+from service.core.frame import Frame, FrameError
+from service.frames import FrameTooLarge, wire_to_frame
+from service.recent import CachedDomain, CachedFrame, RecentFrames
+
+__all__ = [
+    "DetectionProcesses",
+    "Outcome",
+    "WorkerFailed",
+    "decode_wire",
+    "run_detection",
+]
+
+log = logging.getLogger(__name__)
+
+_HIST_DTYPE = np.float64
+
+
+class WorkerFailed(RuntimeError):
+    """A worker process died, timed out or raised: the task gets an ``internal`` error."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One detected frame, whatever path it took."""
+
+    result: bytes  # client.wire.encode_result(detection_to_dict(detection))
+    timings: dict[str, float]  # the detector's (with total_ms), as in the result
+    decode_ms: float
+    frame_id: str
+    n_domains: int  # gated domains in the result
+    png: bytes | None = None  # the overlay, when asked for
+
+
+# --------------------------------------------------------------------------------------------
+# the seam
+# --------------------------------------------------------------------------------------------
+
+
+def decode_wire(data: bytes, *, max_bytes: int, max_pixels: int) -> Frame:
+    """Wire bytes -> validated ``Frame``; ``FrameTooLarge`` / ``FrameError`` as
+    :func:`service.frames.frame_from_wire`, with ``frame_id`` set once the header decoded."""
+    try:
+        decoded = wire.decode_frame(data, max_bytes=max_bytes, max_pixels=max_pixels)
+    except wire.WireTooLarge as exc:
+        raise FrameTooLarge(str(exc)) from None
+    except wire.WireError as exc:
+        raise FrameError(str(exc)) from None
+    try:
+        return wire_to_frame(decoded)
+    except FrameError as exc:
+        exc.frame_id = decoded.frame_id  # type: ignore[attr-defined]
+        raise
+
+
+def run_detection(
+    source: bytes | Callable[[], Frame],
+    robot: str,
+    *,
+    detector: Any,
+    recent: RecentFrames | None,
+    processes: DetectionProcesses | None,
+    max_bytes: int,
+    max_pixels: int,
+    overlay: bool = False,
+) -> Outcome:
+    """Detect one frame (wire bytes, or a function building the ``Frame``) for ``robot``.
+
+    Runs in the caller's thread (``processes is None``) or in a worker process; keeps the frame
+    in ``recent`` when it has a frame id.  See the module docstring.
+    """
+    if processes is not None:
+        if isinstance(source, bytes | bytearray | memoryview):
+            data, decode_ms = bytes(source), 0.0
+        else:
+            start = time.perf_counter()
+            frame = source()
+            decode_ms = (time.perf_counter() - start) * 1000.0
+            data = _frame_wire(frame)
+        outcome, cached = processes.detect(data, keep=recent is not None, overlay=overlay)
+        if cached is not None and recent is not None:
+            recent.put(_cached_entry(robot, cached))
+        if decode_ms:
+            outcome = Outcome(
+                outcome.result,
+                outcome.timings,
+                outcome.decode_ms + decode_ms,
+                outcome.frame_id,
+                outcome.n_domains,
+                outcome.png,
+            )
+        return outcome
+    start = time.perf_counter()
+    if isinstance(source, bytes | bytearray | memoryview):
+        frame = decode_wire(bytes(source), max_bytes=max_bytes, max_pixels=max_pixels)
+    else:
+        frame = source()
+    decode_ms = (time.perf_counter() - start) * 1000.0
+    try:
+        if recent is not None and frame.frame_id:
+            analysis = detector.detect_kept(frame)
+            recent.keep(robot, frame, analysis)
+            detection = analysis.detection
+        else:
+            detection = detector.detect(frame)
+    except FrameError as exc:
+        exc.frame_id = frame.frame_id  # type: ignore[attr-defined]
+        raise
+    return _outcome(detection, frame, decode_ms, overlay)
+
+
+def _frame_wire(frame: Frame) -> bytes:
+    from service.frames import frame_to_wire
+
+    return frame_to_wire(frame)
+
+
+def _outcome(detection: Any, frame: Frame, decode_ms: float, overlay: bool) -> Outcome:
+    from service.core.results import detection_to_dict
+
+    png = _overlay_png(detection, frame) if overlay else None
+    return Outcome(
+        wire.encode_result(detection_to_dict(detection)),
+        dict(detection.timings),
+        decode_ms,
+        detection.frame_id,
+        len(detection.domains),
+        png,
+    )
+
+
+def _overlay_png(detection: Any, frame: Frame) -> bytes:
+    import cv2
+
+    from service.core.overlay import draw_overlay
+
+    ok, encoded = cv2.imencode(".png", draw_overlay(detection, frame.depth, frame.color)[:, :, ::-1])
+    if not ok:
+        raise RuntimeError("OpenCV could not encode the overlay PNG")
+    return bytes(encoded.tobytes())
+
+
+def _cached_entry(robot: str, cached: Mapping[str, Any]) -> CachedFrame:
+    domains = tuple(
+        CachedDomain(
+            float(d["human"]),
+            bool(d["is_human"]),
+            int(d["pixel_count"]),
+            None if d["histogram"] is None else np.asarray(d["histogram"], dtype=_HIST_DTYPE),
+        )
+        for d in cached["domains"]
+    )
+    return CachedFrame(robot, str(cached["frame_id"]), bool(cached["has_colour"]), domains)
+
+
+# --------------------------------------------------------------------------------------------
+# the worker process
+# --------------------------------------------------------------------------------------------
+
+
+def _load(models_dir: str | None, mode: str, target: str | None) -> Any:
+    from service.core.loading import load_detector
+
+    detector = load_detector(models_dir, mode=mode, target=target)  # type: ignore[arg-type]
+    detector.colour_lut  # noqa: B018  build the colour table now, not at the first frame
+    return detector
+
+
+class _WorkerState:
+    """What a worker process holds: its detector and the target-set version it reflects."""
+
+    def __init__(self, models_dir: str | None, mode: str, target: str | None) -> None:
+        from service.core.loading import default_models_dir, targets_dir
+
+        self.detector = _load(models_dir, mode, target)
+        self.models_dir = Path(models_dir) if models_dir else default_models_dir()
+        folder = targets_dir(self.models_dir)
+        self.fixed = {n: m for n, m in self.detector.targets.items() if not (folder / f"{n}.json").is_file()}
+        self.version = 0
+
+    def reload(self, version: int) -> None:
+        """Reload the target profiles from disk (kept targets keep their place, new ones go last,
+        as :meth:`Detector.with_targets` after an enrolment)."""
+        from service.core.loading import load_target_profiles
+
+        profiles = load_target_profiles(self.models_dir)
+        fresh = {**self.fixed, **profiles}
+        ordered = {n: fresh[n] for n in self.detector.targets if n in fresh}
+        ordered.update({n: m for n, m in fresh.items() if n not in ordered})
+        self.detector = self.detector.with_targets(ordered)
+        self.version = version
+
+    def run(
+        self, header: Mapping[str, Any], data: bytes, limits: tuple[int, int]
+    ) -> tuple[dict[str, Any], bytes]:
+        if int(header["version"]) > self.version:
+            self.reload(int(header["version"]))
+        start = time.perf_counter()
+        frame = decode_wire(data, max_bytes=limits[0], max_pixels=limits[1])
+        decode_ms = (time.perf_counter() - start) * 1000.0
+        detector = self.detector
+        keep = bool(header["keep"]) and bool(frame.frame_id)
+        cached = None
+        try:
+            if keep:
+                analysis = detector.detect_kept(frame)
+                detection = analysis.detection
+                cached = self._cached(detector, frame, analysis)
+            else:
+                detection = detector.detect(frame)
+        except FrameError as exc:
+            exc.frame_id = frame.frame_id  # type: ignore[attr-defined]
+            raise
+        outcome = _outcome(detection, frame, decode_ms, bool(header["overlay"]))
+        reply = {
+            "status": "ok",
+            "timings": outcome.timings,
+            "decode_ms": outcome.decode_ms,
+            "frame_id": outcome.frame_id,
+            "n_domains": outcome.n_domains,
+            "cached": cached,
+            "png_len": 0 if outcome.png is None else len(outcome.png),
+        }
+        return reply, outcome.result + (outcome.png or b"")
+
+    @staticmethod
+    def _cached(detector: Any, frame: Frame, analysis: Any) -> dict[str, Any]:
+        """What :func:`service.recent.cached_frame` keeps, with every human histogram computed."""
+        colour = frame.color
+        domains = []
+        for i, domain in enumerate(analysis.detection.domains):
+            histogram = None
+            if domain.is_human and colour is not None:
+                histogram = analysis.histograms[i] if analysis.histograms else None
+                if histogram is None:
+                    x0, y0, x1, y1 = domain.box
+                    histogram = detector.colour_histogram(colour[y0 : y1 + 1, x0 : x1 + 1][analysis.masks[i]])
+                histogram = [float(v) for v in np.asarray(histogram, dtype=_HIST_DTYPE)]
+            domains.append(
+                {
+                    "human": domain.human,
+                    "is_human": domain.is_human,
+                    "pixel_count": domain.pixel_count,
+                    "histogram": histogram,
+                }
+            )
+        return {"frame_id": frame.frame_id, "has_colour": colour is not None, "domains": domains}
+
+
+def _worker_main(
+    conn: Connection, models_dir: str | None, mode: str, target: str | None, limits: tuple[int, int]
+) -> None:
+    """A worker process: load, say ready, then answer tasks until the pipe closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us; a Ctrl-C reaches us too
+    try:
+        state = _WorkerState(models_dir, mode, target)
+    except BaseException as exc:
+        conn.send_bytes(json.dumps({"status": "failed", "message": f"{type(exc).__name__}: {exc}"}).encode())
+        return
+    conn.send_bytes(json.dumps({"status": "ready", "pid": os.getpid()}).encode())
+    while True:
+        try:
+            head = conn.recv_bytes()
+            if not head:  # the stop message
+                return
+            data = conn.recv_bytes()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        body = b""
+        try:
+            reply, body = state.run(json.loads(head), data, limits)
+        except FrameTooLarge as exc:
+            reply = {"status": "too_large", "message": str(exc), "frame_id": getattr(exc, "frame_id", None)}
+        except FrameError as exc:
+            reply = {"status": "bad_frame", "message": str(exc), "frame_id": getattr(exc, "frame_id", None)}
+        except Exception as exc:  # reported to the caller as internal; the worker carries on
+            import traceback
+
+            reply = {"status": "internal", "message": f"{type(exc).__name__}: {exc}"}
+            traceback.print_exc()
+        try:
+            conn.send_bytes(json.dumps(reply).encode())
+            conn.send_bytes(body)
+        except (EOFError, OSError):
+            return
+
+
+# --------------------------------------------------------------------------------------------
+# the pool, in the service process
+# --------------------------------------------------------------------------------------------
+
+
+class _Worker:
+    def __init__(self, index: int, process: Any, conn: Connection) -> None:
+        self.index = index
+        self.process = process
+        self.conn = conn
+
+    @property
+    def pid(self) -> int | None:
+        return int(self.process.pid) if self.process.pid is not None else None
+
+
+class DetectionProcesses:
+    """``n`` worker processes, each with its own detector (see the module docstring).
+
+    ``detect`` may be called from any number of threads: each call takes an idle worker
+    (waiting up to ``task_timeout_s`` for one), so at most one task is in flight per process.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        models_dir: str | Path | None = None,
+        mode: str = "default",
+        target: str | Path | None = None,
+        *,
+        max_frame_bytes: int = wire.DEFAULT_MAX_BYTES,
+        max_frame_pixels: int = wire.DEFAULT_MAX_PIXELS,
+        task_timeout_s: float = 30.0,
+        start_timeout_s: float = 120.0,
+    ) -> None:
+        if n < 1:
+            raise ValueError(f"need at least one worker process, got {n}")
+        self.n = n
+        self._args = (
+            None if models_dir is None else str(models_dir),
+            mode,
+            None if target is None else str(target),
+            (int(max_frame_bytes), int(max_frame_pixels)),
+        )
+        self.task_timeout_s = task_timeout_s
+        self.start_timeout_s = start_timeout_s
+        self._ctx = multiprocessing.get_context("spawn")
+        self._idle: queue.LifoQueue[_Worker] = queue.LifoQueue()  # warmest first
+        self._workers: dict[int, _Worker] = {}
+        self._lock = threading.Lock()
+        self._closing = threading.Event()
+        self.version = 0
+        self.restarts = 0
+
+    # -- life cycle --------------------------------------------------------------------------
+
+    def start(self) -> DetectionProcesses:
+        """Spawn every worker and wait until each has loaded its detector (in parallel)."""
+        pending = [self._spawn(i) for i in range(self.n)]
+        try:
+            for worker in pending:
+                self._await_ready(worker)
+        except BaseException:
+            for worker in pending:
+                self._kill(worker)
+            raise
+        for worker in pending:
+            self._workers[worker.index] = worker
+            self._idle.put(worker)
+        log.info(
+            "%d detection processes up (pids %s)",
+            self.n,
+            ", ".join(str(w.pid) for w in pending),
+            extra={"processes": self.n},
+        )
+        return self
+
+    def __enter__(self) -> DetectionProcesses:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def pids(self) -> list[int]:
+        with self._lock:
+            return [w.pid for w in self._workers.values() if w.pid is not None]
+
+    def _spawn(self, index: int) -> _Worker:
+        parent, child = self._ctx.Pipe(duplex=True)
+        process = self._ctx.Process(
+            target=_worker_main, args=(child, *self._args), name=f"fcm-detect-{index}", daemon=True
+        )
+        process.start()
+        child.close()  # so that recv() sees EOF when the worker dies
+        return _Worker(index, process, parent)
+
+    def _await_ready(self, worker: _Worker) -> None:
+        if not worker.conn.poll(self.start_timeout_s):
+            raise RuntimeError(
+                f"detection process {worker.index} did not start within {self.start_timeout_s} s"
+            )
+        try:
+            hello = json.loads(worker.conn.recv_bytes())
+        except (EOFError, OSError):
+            raise RuntimeError(
+                f"detection process {worker.index} exited while starting "
+                f"(exit code {worker.process.exitcode})"
+            ) from None
+        if hello.get("status") != "ready":
+            raise RuntimeError(f"detection process {worker.index} failed to start: {hello.get('message')}")
+
+    def _kill(self, worker: _Worker) -> None:
+        try:
+            worker.conn.close()
+        except OSError:
+            pass
+        if worker.process.is_alive():
+            worker.process.kill()
+        worker.process.join(5)
+
+    def _replace(self, worker: _Worker, why: str) -> None:
+        """Kill ``worker`` and start its successor in the background."""
+        log.error("detection process %s (pid %s) %s; restarting it", worker.index, worker.pid, why)
+        self._kill(worker)
+        self.restarts += 1
+        threading.Thread(
+            target=self._restart, args=(worker.index,), name="fcm-detect-restart", daemon=True
+        ).start()
+
+    def _restart(self, index: int) -> None:
+        delay = 0.5
+        while not self._closing.is_set():
+            worker = self._spawn(index)
+            try:
+                self._await_ready(worker)
+            except Exception:
+                log.exception("restarting detection process %s failed; retrying in %.1f s", index, delay)
+                self._kill(worker)
+                self._closing.wait(delay)
+                delay = min(delay * 2, 30.0)
+                continue
+            with self._lock:
+                if self._closing.is_set():
+                    self._kill(worker)
+                    return
+                self._workers[index] = worker
+            self._idle.put(worker)
+            log.info("detection process %s restarted (pid %s)", index, worker.pid)
+            return
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop every worker within ``timeout`` seconds (stop message, then terminate, then kill)."""
+        if self._closing.is_set():
+            return
+        self._closing.set()
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            workers = list(self._workers.values())
+            self._workers.clear()
+        idle: set[int] = set()
+        while True:
+            try:
+                worker = self._idle.get_nowait()
+            except queue.Empty:
+                break
+            idle.add(id(worker))
+            try:
+                worker.conn.send_bytes(b"")
+            except OSError:
+                pass
+        for worker in workers:
+            if id(worker) in idle:
+                worker.process.join(max(0.0, min(1.0, deadline - time.monotonic() - 1.0)))
+            if worker.process.is_alive():
+                worker.process.terminate()
+        for worker in workers:
+            worker.process.join(max(0.0, deadline - time.monotonic() - 0.5))
+            if worker.process.is_alive():
+                worker.process.kill()
+                worker.process.join(0.5)
+            try:
+                worker.conn.close()
+            except OSError:
+                pass
+        log.info("detection processes stopped")
+
+    # -- targets -----------------------------------------------------------------------------
+
+    def targets_changed(self, detector: object = None) -> None:
+        """A :class:`~service.targets.TargetRegistry` listener: the profile files changed."""
+        with self._lock:
+            self.version += 1
+
+    # -- tasks -------------------------------------------------------------------------------
+
+    def detect(
+        self, data: bytes, *, keep: bool = False, overlay: bool = False
+    ) -> tuple[Outcome, dict[str, Any] | None]:
+        """Detect the wire frame ``data`` in a worker: the outcome and, when ``keep`` and the
+        frame has a frame id, what the recent-frames cache keeps of it."""
+        if self._closing.is_set():
+            raise WorkerFailed("the detection processes are shutting down")
+        try:
+            worker = self._idle.get(timeout=self.task_timeout_s)
+        except queue.Empty:
+            raise WorkerFailed(f"no detection process became free within {self.task_timeout_s} s") from None
+        header = json.dumps({"version": self.version, "keep": keep, "overlay": overlay}).encode()
+        try:
+            reply, body = self._exchange(worker, header, data)
+        except WorkerFailed:
+            raise
+        except BaseException:
+            self._replace(worker, "failed mid-task")
+            raise
+        self._idle.put(worker)
+        status = reply["status"]
+        if status == "ok":
+            png = None
+            if reply["png_len"]:
+                split = len(body) - int(reply["png_len"])
+                body, png = body[:split], body[split:]
+            timings = {k: float(v) for k, v in reply["timings"].items()}
+            outcome = Outcome(
+                body, timings, float(reply["decode_ms"]), str(reply["frame_id"]), int(reply["n_domains"]), png
+            )
+            return outcome, reply["cached"]
+        if status in ("too_large", "bad_frame"):
+            exc: FrameError = (FrameTooLarge if status == "too_large" else FrameError)(reply["message"])
+            if reply.get("frame_id") is not None:
+                exc.frame_id = reply["frame_id"]  # type: ignore[attr-defined]
+            raise exc
+        raise WorkerFailed(f"detection process error: {reply.get('message')}")
+
+    def _exchange(self, worker: _Worker, header: bytes, data: bytes) -> tuple[dict[str, Any], bytes]:
+        conn = worker.conn
+        try:
+            conn.send_bytes(header)
+            conn.send_bytes(data)
+            if not conn.poll(self.task_timeout_s):
+                self._replace(worker, f"did not answer within {self.task_timeout_s} s")
+                raise WorkerFailed(f"the detection process did not answer within {self.task_timeout_s} s")
+            reply = json.loads(conn.recv_bytes())
+            body = conn.recv_bytes()
+        except (EOFError, OSError) as exc:
+            if self._closing.is_set():
+                raise WorkerFailed("the detection processes are shutting down") from None
+            self._replace(worker, f"died (exit code {worker.process.exitcode}, {type(exc).__name__})")
+            raise WorkerFailed(
+                "the detection process died during the detection; it is being restarted"
+            ) from None
+        return reply, body
