@@ -142,9 +142,9 @@ def segment_frame(
     lap("labelling_ms")
     stats = domain_stats(labelling, height, across, min_pixels=config.min_pixels)
     gated = size_gate(stats, config, frame.shape)
-    gated_runs = labelling.runs.subset(stats.domain[gated])
+    gated_runs = stats.runs.subset(gated)
     gated_labels = np.zeros(frame.shape[0] * frame.shape[1], dtype=np.int32)
-    gated_labels[gated_runs.pixels] = np.repeat(gated_runs.domain + 1, gated_runs.lengths)
+    gated_labels[gated_runs.pixels] = np.repeat(np.arange(1, len(gated) + 1), gated_runs.pixel_counts())
     lap("gating_ms")
     return Segmentation(
         points=points,

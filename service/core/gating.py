@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import DetectorConfig
-from .labelling import Labelling
+from .labelling import Labelling, Runs
 
 __all__ = ["DomainStats", "domain_stats", "size_gate"]
 
@@ -34,6 +34,7 @@ class DomainStats:
     height_max: np.ndarray
     width_min: np.ndarray
     width_max: np.ndarray
+    runs: Runs  # the candidates' runs, numbered as the arrays above, grouped by domain
 
     @property
     def height_m(self) -> np.ndarray:
@@ -51,24 +52,17 @@ def domain_stats(
     pixels, reduced run by run (a noisy frame has thousands of tiny domains: they cost nothing)."""
     counts = labelling.runs.pixel_counts()
     candidates = np.flatnonzero(counts >= min_pixels)
-    runs = labelling.runs if len(candidates) == labelling.n_domains else labelling.runs.subset(candidates)
+    runs = labelling.runs.subset(candidates)  # grouped by domain: one reduceat per domain
     image_width = labelling.shape[1]
     first = runs.pixels[runs.starts]
     last = runs.pixels[runs.starts + runs.lengths - 1]
     row, col_first, col_last = first // image_width, first % image_width, last % image_width
-
-    def per_domain(ufunc: np.ufunc, values: np.ndarray, fill: int) -> np.ndarray:
-        out = np.full(len(candidates), fill, dtype=values.dtype)
-        ufunc.at(out, runs.domain, values)
-        return out
-
-    big = np.iinfo(np.int64).max
     box = np.stack(
         [
-            per_domain(np.minimum, col_first, big),
-            per_domain(np.minimum, row, big),
-            per_domain(np.maximum, col_last, -1),
-            per_domain(np.maximum, row, -1),
+            runs.per_domain(np.minimum, col_first),
+            runs.per_domain(np.minimum, row),
+            runs.per_domain(np.maximum, col_last),
+            runs.per_domain(np.maximum, row),
         ],
         axis=1,
     )
@@ -82,6 +76,7 @@ def domain_stats(
         height_max=height_max,
         width_min=width_min,
         width_max=width_max,
+        runs=runs,
     )
 
 

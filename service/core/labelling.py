@@ -35,12 +35,19 @@ class Runs:
     index in ``pixels`` of each run's first pixel; ``domain`` the domain (``0 .. n_domains-1``)
     of each run.  A run's pixels are contiguous in ``pixels``, so every reduction is one
     ``ufunc.reduceat`` over runs and one accumulation over domains.
+
+    ``domain_starts`` is set when the runs are grouped by domain, domain after domain (as
+    :meth:`subset` returns them): the index of each domain's first run.  A domain's pixels are
+    then contiguous too and a reduction is one ``ufunc.reduceat`` over domains, whose cost does
+    not grow with the number of runs (measured on ``tests/fixtures/office1``, 103 candidate
+    domains in 19k runs: 0.22 ms instead of 1.9 ms for a min and a max).
     """
 
     pixels: np.ndarray
     starts: np.ndarray
     domain: np.ndarray
     n_domains: int
+    domain_starts: np.ndarray | None = None
 
     @property
     def lengths(self) -> np.ndarray:
@@ -49,40 +56,64 @@ class Runs:
     def pixel_counts(self) -> np.ndarray:
         return np.bincount(self.domain, self.lengths, minlength=self.n_domains).astype(np.int64)
 
+    def per_domain(self, ufunc: np.ufunc, per_run: np.ndarray) -> np.ndarray:
+        """Reduce one value per run to one per domain with ``ufunc`` (``np.minimum``, ``np.maximum``
+        or ``np.add``); ``per_run`` is in run order.  Needs at least one run per domain."""
+        if self.n_domains == 0:
+            return per_run[:0]
+        if self.domain_starts is not None:
+            return ufunc.reduceat(per_run, self.domain_starts)
+        if ufunc is np.add:
+            return np.bincount(self.domain, per_run, minlength=self.n_domains)
+        out = np.empty(self.n_domains, dtype=per_run.dtype)
+        out[self.domain[::-1]] = per_run[::-1]  # some run of each domain, so that ufunc.at is exact
+        ufunc.at(out, self.domain, per_run)
+        return out
+
+    def _reduce(self, ufunc: np.ufunc, flat: np.ndarray) -> np.ndarray:
+        """Per-domain reduction of the gathered pixel values ``flat`` (in ``pixels`` order)."""
+        if self.n_domains == 0:
+            return flat[:0]
+        if self.domain_starts is not None:
+            return ufunc.reduceat(flat, self.starts[self.domain_starts])
+        return self.per_domain(ufunc, ufunc.reduceat(flat, self.starts))
+
     def sum(self, values: np.ndarray) -> np.ndarray:
         """Per-domain sum (float64) of a ``(H, W)`` array over the domain's pixels."""
-        if len(self.starts) == 0:
-            return np.zeros(self.n_domains)
-        per_run = np.add.reduceat(np.take(values.reshape(-1), self.pixels).astype(np.float64), self.starts)
-        return np.bincount(self.domain, per_run, minlength=self.n_domains)
+        flat = np.take(values.reshape(-1), self.pixels).astype(np.float64)
+        return self._reduce(np.add, flat).astype(np.float64)
 
     def min_max(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-domain minimum and maximum (float64) of a ``(H, W)`` array, with one gather."""
         flat = np.take(values.reshape(-1), self.pixels)
-        extremes = []
-        for ufunc, fill in ((np.minimum, np.inf), (np.maximum, -np.inf)):
-            out = np.full(self.n_domains, fill, dtype=flat.dtype)  # same dtype: ufunc.at's fast path
-            if len(self.starts):
-                ufunc.at(out, self.domain, ufunc.reduceat(flat, self.starts))
-            extremes.append(out.astype(np.float64))
-        return extremes[0], extremes[1]
+        return (
+            self._reduce(np.minimum, flat).astype(np.float64),
+            self._reduce(np.maximum, flat).astype(np.float64),
+        )
 
     def subset(self, domains: np.ndarray) -> Runs:
-        """The runs of ``domains`` only, renumbered ``0 .. len(domains)-1`` in that order; the
-        reductions then cost what those domains' pixels cost, not the whole frame's."""
+        """The runs of ``domains`` only, renumbered ``0 .. len(domains)-1`` in that order and
+        grouped by domain; the reductions then cost what those domains' pixels cost, not the
+        whole frame's."""
         domains = np.asarray(domains, dtype=np.intp)
-        position = np.full(self.n_domains, -1, dtype=np.intp)
+        # uint16 keys take numpy's radix sort (0.08 ms for 19k runs, against 0.8 ms for intp).
+        key = np.uint16 if len(domains) < np.iinfo(np.uint16).max else np.intp
+        position = np.full(self.n_domains, np.iinfo(key).max, dtype=key)
         position[domains] = np.arange(len(domains))
-        runs = np.flatnonzero(position[self.domain] >= 0)
+        kept = np.flatnonzero(position[self.domain] != np.iinfo(key).max)
+        runs = kept[np.argsort(position[self.domain[kept]], kind="stable")]
+        new_domain = position[self.domain[runs]].astype(np.intp)
         lengths = self.lengths[runs]
         starts = np.zeros(len(runs), dtype=np.intp)
         np.cumsum(lengths[:-1], out=starts[1:])
         offsets = np.repeat(self.starts[runs] - starts, lengths) + np.arange(int(lengths.sum()))
+        domain_starts = np.searchsorted(new_domain, np.arange(len(domains)))
         return Runs(
             pixels=self.pixels[offsets],
             starts=starts,
-            domain=position[self.domain[runs]],
+            domain=new_domain,
             n_domains=len(domains),
+            domain_starts=domain_starts,
         )
 
 
@@ -150,15 +181,15 @@ def label_domains(points: PointGrid, valid: np.ndarray, max_distance_mm: float =
     starts[:, 1:] &= ~horizontal
     ends = valid.copy()
     ends[:, :-1] &= ~horizontal
-    run_of_pixel = np.cumsum(starts.reshape(-1), dtype=np.int32).reshape(height, width)
-    n_runs = int(run_of_pixel[-1, -1])
-    run_of_pixel *= valid  # invalid pixels: 0 - 1 = -1
-    run_of_pixel -= 1
     pixels = np.flatnonzero(valid)
     # A run is contiguous in raster order, so its length is end - start + 1.
     run_lengths = np.flatnonzero(ends) - np.flatnonzero(starts) + 1
+    n_runs = len(run_lengths)
     run_starts = np.zeros(n_runs, dtype=np.intp)
     np.cumsum(run_lengths[:-1], out=run_starts[1:])
+    run_of_pixel = np.full(height * width, -1, dtype=np.int32)  # (a scatter: 2x faster than a cumsum)
+    run_of_pixel[pixels] = np.repeat(np.arange(n_runs, dtype=np.int32), run_lengths)
+    run_of_pixel = run_of_pixel.reshape(height, width)
 
     # 2. Vertical edges between runs; skip one that continues a stretch joining the same two runs.
     keep = vertical.copy()
@@ -168,12 +199,15 @@ def label_domains(points: PointGrid, valid: np.ndarray, max_distance_mm: float =
     upper = flat_runs[edge_pixels]
     lower = flat_runs[edge_pixels + width]
 
-    # 3. Connected components of the run graph.
+    # 3. Connected components of the run graph.  Run numbers grow in raster order, so ``upper``
+    #    is sorted and the graph's CSR row pointers are a cumulative count (no COO sort).
     if n_runs == 0:
         domain_of_run = np.zeros(0, dtype=np.int32)
         n_domains = 0
     else:
-        graph = csr_matrix((np.ones(len(upper), dtype=np.int8), (upper, lower)), shape=(n_runs, n_runs))
+        row_pointers = np.zeros(n_runs + 1, dtype=np.int32)
+        np.cumsum(np.bincount(upper, minlength=n_runs), out=row_pointers[1:])
+        graph = csr_matrix((np.ones(len(upper), dtype=np.int8), lower, row_pointers), shape=(n_runs, n_runs))
         n_domains, domain_of_run = connected_components(graph, directed=False)
         domain_of_run = domain_of_run.astype(np.int32)
     return Labelling(
