@@ -31,7 +31,7 @@ RUN --mount=type=bind,source=docker/wheelhouse,target=/wheels \
     fi
 
 # --- the project itself, without dependencies; models at a fixed path
-COPY README.md /src/README.md
+COPY README.md LICENSE /src/
 COPY service/ /src/service/
 COPY client/ /src/client/
 COPY models/ /opt/fcm-people/models/

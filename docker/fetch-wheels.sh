@@ -26,7 +26,7 @@ for minor in $(seq 5 36); do platforms+=(--platform "manylinux_2_${minor}_x86_64
 platforms+=(--platform manylinux2014_x86_64 --platform manylinux2010_x86_64 --platform manylinux1_x86_64)
 if ! "$PYTHON" -m pip download --dest "$DEST" --only-binary=:all: \
         --python-version 3.11 --implementation cp --abi cp311 "${platforms[@]}" \
-        -c "$work/constraints.txt" -r "$work/requirements.txt" 'setuptools>=68' wheel >"$work/log" 2>&1; then
+        -c "$work/constraints.txt" -r "$work/requirements.txt" 'setuptools>=77' wheel >"$work/log" 2>&1; then
     grep -v 'is ignored: it is neither a file nor a directory' "$work/log" | tail -n 30 >&2
     echo "fetch-wheels: pip download failed (above)" >&2
     exit 1
