@@ -1,8 +1,11 @@
-"""Typed detection results, parsed from the service's JSON (no pydantic).
+"""Typed results, parsed from the service's JSON (no pydantic).
 
-The JSON is ``{"frame_id", "domains": [...], "timings": {...}}`` (``detection_to_dict`` in the
-service), or the error payload ``{"error": {"code", "message"}, "frame_id"}``.  Unknown keys are
-ignored, so a newer service can add fields without breaking older robots.
+A detection is ``{"frame_id", "domains": [...], "timings": {...}}`` (``detection_to_dict`` in the
+service), or the error payload ``{"error": {"code", "message"}, "frame_id"}``.  An enrolment is
+``{"target": {...}, "replaced", "warnings", "timings"}`` and a target ``{"name", "threshold",
+"fuzziness", "fixed", "n_positives", "negatives", "date", "provenance"}`` (``enrolment_to_dict``
+and ``target_info`` in ``service.targets``).  Unknown keys are ignored, so a newer service can
+add fields without breaking older robots.
 """
 
 from __future__ import annotations
@@ -15,7 +18,16 @@ import numpy as np
 
 from .errors import DetectError, ServiceError, service_error
 
-__all__ = ["DetectionResult", "DomainResult", "parse_result"]
+__all__ = [
+    "DetectionResult",
+    "DomainResult",
+    "EnrolmentResult",
+    "TargetInfo",
+    "parse_enrolment",
+    "parse_result",
+    "parse_target",
+    "parse_targets",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,3 +175,121 @@ def parse_result(
         latency_ms=latency_ms,
         raw=value,
     )
+
+
+# --------------------------------------------------------------------------------------------
+# targets
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class TargetInfo:
+    """A target person the service searches for.
+
+    ``threshold`` is the membership at or above which a human domain is this target;
+    ``fixed`` targets come from a model file given at start-up and cannot be replaced or
+    deleted at run time.  ``n_positives`` and ``negatives`` (counts by source: ``given``,
+    ``same_frame_humans``, ``generic``) say what it was learned from, ``date`` when (UTC);
+    ``provenance`` is the profile's whole record (its ``examples``: frame id, how the domain was
+    chosen, pixel counts).
+    """
+
+    name: str
+    threshold: float
+    fuzziness: float
+    fixed: bool = False
+    n_positives: int | None = None
+    negatives: Mapping[str, int] = field(default_factory=dict)
+    date: str | None = None
+    provenance: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class EnrolmentResult:
+    """The service's answer to an enrolment: the target as trained and what happened.
+
+    ``replaced`` is True when a target of that name existed (the new profile replaced it);
+    ``warnings`` name examples that look doubtful (a domain not judged human, positives scoring
+    below the threshold); ``timings`` are the service's milliseconds (``examples_ms``,
+    ``training_ms``, ``total_ms``); ``latency_ms`` is measured by the client.
+    """
+
+    target: TargetInfo
+    replaced: bool
+    warnings: tuple[str, ...] = ()
+    timings: Mapping[str, float] = field(default_factory=dict)
+    latency_ms: float | None = None
+    raw: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.target.name
+
+
+def parse_target(value: Any) -> TargetInfo:
+    """A :class:`TargetInfo` from its JSON object; :class:`DetectError` when malformed."""
+    if not isinstance(value, Mapping):
+        raise DetectError(f"target: expected a JSON object, got {type(value).__name__}")
+    try:
+        n_positives = value.get("n_positives")
+        negatives = value.get("negatives") or {}
+        date = value.get("date")
+        provenance = value.get("provenance") or {}
+        if not isinstance(negatives, Mapping) or not isinstance(provenance, Mapping):
+            raise TypeError("'negatives' and 'provenance' must be objects")
+        return TargetInfo(
+            name=str(value["name"]),
+            threshold=float(value["threshold"]),
+            fuzziness=float(value["fuzziness"]),
+            fixed=bool(value.get("fixed", False)),
+            n_positives=None if n_positives is None else int(n_positives),
+            negatives={str(k): int(v) for k, v in negatives.items()},
+            date=None if date is None else str(date),
+            provenance=provenance,
+        )
+    except KeyError as exc:
+        raise DetectError(f"target: no field {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise DetectError(f"target: malformed ({exc})") from None
+
+
+def parse_targets(value: Any) -> list[TargetInfo]:
+    """The targets of ``GET /v1/targets`` (``{"targets": [...]}``), in the service's order."""
+    targets = value.get("targets") if isinstance(value, Mapping) else None
+    if not isinstance(targets, list):
+        raise DetectError('targets: expected {"targets": [...]}')
+    return [parse_target(t) for t in targets]
+
+
+def parse_enrolment(value: Any, *, latency_ms: float | None = None) -> EnrolmentResult:
+    """An :class:`EnrolmentResult` from the enrolment JSON.
+
+    Raises
+    ------
+    ServiceError
+        For an error payload (``status`` is not known here).
+    DetectError
+        If the object is neither an enrolment nor an error payload.
+    """
+    if not isinstance(value, Mapping):
+        raise DetectError(f"enrolment: expected a JSON object, got {type(value).__name__}")
+    error = value.get("error")
+    if isinstance(error, Mapping):
+        raise service_error(str(error.get("code", "unknown")), str(error.get("message", "")))
+    if "target" not in value:
+        raise DetectError("enrolment: expected a 'target' object or an 'error' object")
+    try:
+        warnings = value.get("warnings") or []
+        timings = value.get("timings") or {}
+        if not isinstance(warnings, list) or not isinstance(timings, Mapping):
+            raise TypeError("'warnings' must be a list and 'timings' an object")
+        return EnrolmentResult(
+            target=parse_target(value["target"]),
+            replaced=bool(value.get("replaced", False)),
+            warnings=tuple(str(w) for w in warnings),
+            timings={str(k): float(v) for k, v in timings.items()},
+            latency_ms=latency_ms,
+            raw=value,
+        )
+    except (TypeError, ValueError) as exc:
+        raise DetectError(f"enrolment: malformed ({exc})") from None

@@ -2,9 +2,12 @@
 
 Key expressions (``prefix`` ``fcm`` by default, ``robot`` one key chunk)::
 
-    <prefix>/<robot>/frame        this sender publishes wire frames (congestion control BLOCK)
-    <prefix>/<robot>/detections   this sender subscribes: results (or error payloads) by frame id
-    <prefix>/<robot>/detect       the service's queryable: request/reply (:meth:`ZenohSender.detect`)
+    <prefix>/<robot>/frame           this sender publishes wire frames (congestion control BLOCK)
+    <prefix>/<robot>/detections      this sender subscribes: results (or error payloads) by frame id
+    <prefix>/<robot>/detect          the service's queryable: request/reply (:meth:`ZenohSender.detect`)
+    <prefix>/targets/<name>/enrol    the service's queryable: enrol a target person
+                                     (:meth:`ZenohSender.enrol`, :meth:`ZenohSender.enrol_by_reference`)
+    <prefix>/targets/<name>/delete   the service's queryable: :meth:`ZenohSender.delete_target`
 
 Publishing (:meth:`ZenohSender.send`) returns as soon as zenoh has taken the frame; its result
 arrives later on the detections key, is matched to the frame by frame id, and is handed to the
@@ -12,7 +15,10 @@ arrives later on the detections key, is matched to the frame by frame id, and is
 the newest frame of a robot that sends faster than it detects, so some frames never get a
 result: they expire from the pending map (``stats.expired``) after ``pending_ttl_s`` seconds,
 and the map never holds more than ``max_pending`` frames.  :meth:`ZenohSender.detect` asks the
-queryable instead and waits for that frame's own answer (or raises).
+queryable instead and waits for that frame's own answer (or raises).  Enrolment uploads the
+examples as one :func:`client.enrolment.encode_enrolment` payload (each frame's wire bytes, with
+this sender's floor, and its mask exactly), or by reference the JSON of
+:func:`client.enrolment.reference_body`.
 
 Notes (eclipse-zenoh 1.x)
 -------------------------
@@ -37,12 +43,16 @@ from typing import Any
 from . import wire
 from ._pending import PendingFrames, ResultQueue, SenderStats
 from .capture.base import CapturedFrame
-from .errors import ClientError, ConnectionFailed, DetectError, DetectTimeout, service_error
-from .results import DetectionResult, parse_result
+from .enrolment import Example, Reference, check_target_name, encode_enrolment, enrol_examples, reference_body
+from .errors import ClientError, ConnectionFailed, DetectError, DetectTimeout, RequestRejected, service_error
+from .results import DetectionResult, EnrolmentResult, parse_enrolment, parse_result
 
 __all__ = ["ZenohSender", "zenoh_config"]
 
 _WILDCARDS = frozenset("*$?#/")
+# Enrolment's error codes, refusals of the request as sent (HTTP answers them 4xx, which
+# ``service_error`` classifies by status; Zenoh replies carry no status).
+_TARGET_REJECTED = frozenset({"bad_name", "bad_example", "unknown_frame", "conflict"})
 
 
 def zenoh_config(
@@ -309,6 +319,108 @@ class ZenohSender:
         self._count(result)
         self.stats.latencies_ms.append(latency)
         return result.raise_for_error()
+
+    # -- targets --------------------------------------------------------------------------------
+
+    def enrol(
+        self,
+        name: str,
+        examples: Sequence[Example],
+        *,
+        negatives: Sequence[Example] = (),
+        threshold: float | None = None,
+        timeout: float = 10.0,
+    ) -> EnrolmentResult:
+        """Teach the service target ``name`` from frames (query ``<prefix>/targets/<name>/enrol``).
+
+        ``examples`` (and ``negatives``) are ``(frame, mask)`` or ``(frame, domain_id)`` as for
+        :meth:`client.http.HttpClient.enrol`; here each frame keeps its own intrinsics, and masks
+        and domain ids may be mixed.  Frames without an id get ``<robot>-<n>``.  The payload is
+        limited as one frame is (the service's ``max_body_bytes``, 16 MiB: about ten 640 x 480
+        frames with colour); HTTP uploads PNGs, which usually take more.
+
+        Raises
+        ------
+        ServiceError
+            ``RequestRejected`` for refused examples (``bad_example``: empty mask, no such
+            domain, a frame without colour ...; ``bad_name``, ``bad_request``, ``conflict``,
+            ``payload_too_large``), ``ServiceBusy`` when the query backlog is full.
+        DetectTimeout
+            If no service answered within ``timeout``.
+        """
+        key = self._target_key(name, "enrol")
+        parts = []
+        for example in enrol_examples(examples, negatives):
+            frame = example.frame
+            fid = frame.frame_id or f"{self.robot}-{next(self._seq)}"
+            wire_frame = frame.to_wire(
+                frame_id=fid, floor_plane=self.floor_plane, sensor_pose=self.sensor_pose
+            )
+            parts.append((wire_frame, example.mask, example.domain_id, example.role))
+        value, latency = self._ask(key, encode_enrolment(parts, threshold=threshold), timeout)
+        return parse_enrolment(value, latency_ms=latency)
+
+    def enrol_by_reference(
+        self,
+        name: str,
+        examples: Sequence[Reference],
+        negatives: Sequence[Reference] = (),
+        threshold: float | None = None,
+        *,
+        timeout: float = 10.0,
+    ) -> EnrolmentResult:
+        """Teach the service target ``name`` from domains of frames it detected recently.
+
+        ``examples`` and ``negatives`` are ``(robot, frame_id, domain_id)``, as for
+        :meth:`client.http.HttpClient.enrol_by_reference`: this sender's frames are under its
+        ``robot`` id once they were detected with a frame id (:meth:`send` and :meth:`detect`).
+        Raises as :meth:`enrol`, with ``unknown_frame`` for a frame the service no longer keeps.
+        """
+        key = self._target_key(name, "enrol")
+        payload = json.dumps(reference_body(examples, negatives, threshold)).encode()
+        value, latency = self._ask(key, payload, timeout)
+        return parse_enrolment(value, latency_ms=latency)
+
+    def delete_target(self, name: str, *, timeout: float = 10.0) -> None:
+        """Stop searching for ``name`` and delete its profile (query ``.../targets/<name>/delete``).
+
+        Raises :class:`~client.errors.RequestRejected` ``not_found`` when there is no such
+        target, ``conflict`` for a fixed one; :class:`~client.errors.DetectTimeout` as :meth:`enrol`.
+        """
+        self._ask(self._target_key(name, "delete"), None, timeout)
+
+    def _target_key(self, name: str, action: str) -> str:
+        return f"{self.prefix}/targets/{check_target_name(name)}/{action}"
+
+    def _ask(self, key: str, payload: bytes | None, timeout: float) -> tuple[dict[str, Any], float]:
+        """Query a targets queryable: the JSON of its reply and the latency (ms), or raise."""
+        self.open()
+        start = time.perf_counter()
+        try:
+            replies = list(self._session.get(key, payload=payload, timeout=timeout))
+        except self._zenoh.ZError as exc:
+            raise ConnectionFailed(f"zenoh: query {key} failed ({exc})") from None
+        latency = (time.perf_counter() - start) * 1000.0
+        if not replies:
+            raise DetectTimeout(
+                f"no service answered {key} within {timeout} s (is it running, with key prefix "
+                f"{self.prefix!r} and targets enabled?)"
+            )
+        reply = replies[0]
+        data = (reply.ok if reply.ok is not None else reply.err).payload.to_bytes()
+        try:
+            value = wire.decode_result(data)
+        except wire.WireError:
+            if reply.ok is not None:
+                raise DetectError(f"zenoh: {key} answered with a reply that is not JSON") from None
+            raise DetectTimeout(f"zenoh: query {key} failed: {data.decode('utf-8', 'replace')}") from None
+        if reply.ok is None:
+            error = value.get("error")
+            if not isinstance(error, dict):  # a reply_err that is not an error payload
+                raise service_error("unknown", str(value))
+            code, message = str(error.get("code", "unknown")), str(error.get("message", ""))
+            raise RequestRejected(code, message) if code in _TARGET_REJECTED else service_error(code, message)
+        return value, latency
 
     # -- receiving ------------------------------------------------------------------------------
 

@@ -54,7 +54,6 @@ import hashlib
 import json
 import logging
 import os
-import struct
 import tempfile
 import threading
 import time
@@ -67,6 +66,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from client.enrolment import ENROL_HEAD, ENROL_MAGIC, ENROL_VERSION, encode_enrolment
 from service.core.colour import fuzzy_colour_histogram
 from service.core.config import DetectorConfig
 from service.core.detector import Detector, colour_lut
@@ -1009,54 +1009,28 @@ class TargetRegistry:
 # the Zenoh enrolment payload
 # --------------------------------------------------------------------------------------------
 
-ENROL_MAGIC = b"FCME"
-ENROL_VERSION = 1
-_ENROL_HEAD = struct.Struct("<4sHHI")  # magic, version, reserved (0), header length
-
-
-def encode_enrolment(
-    examples: Sequence[tuple[bytes, np.ndarray | None, int | None, Role]],
-    *,
-    threshold: float | None = None,
-) -> bytes:
-    """The enrolment payload: ``FCME``, u16 version 1, u16 0, u32 header length (little-endian),
-    a UTF-8 JSON header, then per example its wire frame and its raw mask.
-
-    ``examples`` are ``(wire_frame_bytes, mask, domain_id, role)`` with ``mask`` an H x W array
-    (nonzero = the person; sent as uint8 0/1, row-major) or None when ``domain_id`` is given.
-    The header is ``{"threshold": t | null, "examples": [{"role", "frame": n_bytes, "mask":
-    n_bytes (0 without a mask), "domain_id": id | null}]}``.
-    """
-    entries: list[dict[str, Any]] = []
-    blobs: list[bytes] = []
-    for frame_bytes, mask, domain_id, role in examples:
-        mask_bytes = b"" if mask is None else (np.asarray(mask) != 0).astype(np.uint8).tobytes()
-        entries.append(
-            {"role": role, "frame": len(frame_bytes), "mask": len(mask_bytes), "domain_id": domain_id}
-        )
-        blobs += [frame_bytes, mask_bytes]
-    header = json.dumps({"threshold": threshold, "examples": entries}).encode()
-    return _ENROL_HEAD.pack(ENROL_MAGIC, ENROL_VERSION, 0, len(header)) + header + b"".join(blobs)
+# The layout and the encoder are the client's (client/enrolment.py), as the wire frame's are in
+# client/wire.py: one codec for both sides.  ``encode_enrolment`` is re-exported from here.
 
 
 def decode_enrolment(
     data: bytes, frame_from_wire: Callable[[bytes], Frame]
 ) -> tuple[list[Example], float | None]:
-    """Parse :func:`encode_enrolment` bytes; frames go through ``frame_from_wire`` (which
-    enforces the service's limits).  Raises :class:`EnrolmentError` (``bad_request``) on
-    malformed bytes and whatever ``frame_from_wire`` raises on a bad frame."""
+    """Parse :func:`client.enrolment.encode_enrolment` bytes; frames go through
+    ``frame_from_wire`` (which enforces the service's limits).  Raises :class:`EnrolmentError`
+    (``bad_request``) on malformed bytes and whatever ``frame_from_wire`` raises on a bad frame."""
 
     def bad(message: str) -> EnrolmentError:
         return EnrolmentError(f"enrolment payload: {message}", code="bad_request")
 
-    if len(data) < _ENROL_HEAD.size:
-        raise bad(f"{len(data)} bytes is shorter than the {_ENROL_HEAD.size}-byte preamble")
-    magic, version, _, n_header = _ENROL_HEAD.unpack_from(data)
+    if len(data) < ENROL_HEAD.size:
+        raise bad(f"{len(data)} bytes is shorter than the {ENROL_HEAD.size}-byte preamble")
+    magic, version, _, n_header = ENROL_HEAD.unpack_from(data)
     if magic != ENROL_MAGIC:
         raise bad(f"expected magic {ENROL_MAGIC!r}, got {magic!r}")
     if version != ENROL_VERSION:
         raise bad(f"unsupported version {version}; this build reads {ENROL_VERSION}")
-    offset = _ENROL_HEAD.size
+    offset = ENROL_HEAD.size
     try:
         header = json.loads(data[offset : offset + n_header])
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:

@@ -137,7 +137,7 @@ sys.meta_path.insert(0, Block())
 import pathlib, tempfile
 import numpy as np
 import client, client.wire, client.errors, client.results, client.capture, client.cli
-import client.http, client.zenoh_sender
+import client.http, client.zenoh_sender, client.enrolment
 import client.capture.realsense, client.capture.k4a, client.capture.kinect2
 import client.capture.kinect1, client.capture.openni, client.capture.files, client.capture.session
 from client.capture import open_source, record, CaptureError
