@@ -47,6 +47,11 @@ _REJECTED_CODES = frozenset(
         "not_found",
         "method_not_allowed",
         "request_timeout",
+        # enrolment (``/v1/targets/{name}``, ``<prefix>/targets/<name>/enrol``)
+        "bad_name",
+        "bad_example",
+        "unknown_frame",
+        "conflict",
     }
 )
 _BUSY_CODES = frozenset({"busy", "too_many_robots", "not_ready"})
@@ -69,7 +74,7 @@ class CaptureError(ClientError):
 
 
 class DetectError(ClientError):
-    """A frame did not get a detection result."""
+    """A request to the service (a detection, an enrolment) did not get its answer."""
 
 
 class ServiceError(DetectError):

@@ -44,7 +44,7 @@ from . import wire
 from ._pending import PendingFrames, ResultQueue, SenderStats
 from .capture.base import CapturedFrame
 from .enrolment import Example, Reference, check_target_name, encode_enrolment, enrol_examples, reference_body
-from .errors import ClientError, ConnectionFailed, DetectError, DetectTimeout, RequestRejected, service_error
+from .errors import ClientError, ConnectionFailed, DetectError, DetectTimeout, service_error
 from .results import DetectionResult, EnrolmentResult, parse_enrolment, parse_result
 
 __all__ = ["ZenohSender", "zenoh_config"]
@@ -52,7 +52,6 @@ __all__ = ["ZenohSender", "zenoh_config"]
 _WILDCARDS = frozenset("*$?#/")
 # Enrolment's error codes, refusals of the request as sent (HTTP answers them 4xx, which
 # ``service_error`` classifies by status; Zenoh replies carry no status).
-_TARGET_REJECTED = frozenset({"bad_name", "bad_example", "unknown_frame", "conflict"})
 
 
 def zenoh_config(
@@ -419,7 +418,7 @@ class ZenohSender:
             if not isinstance(error, dict):  # a reply_err that is not an error payload
                 raise service_error("unknown", str(value))
             code, message = str(error.get("code", "unknown")), str(error.get("message", ""))
-            raise RequestRejected(code, message) if code in _TARGET_REJECTED else service_error(code, message)
+            raise service_error(code, message)
         return value, latency
 
     # -- receiving ------------------------------------------------------------------------------

@@ -66,7 +66,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from client.enrolment import ENROL_HEAD, ENROL_MAGIC, ENROL_VERSION, encode_enrolment
+from client.enrolment import ENROL_HEAD, ENROL_MAGIC, ENROL_VERSION
 from service.core.colour import fuzzy_colour_histogram
 from service.core.config import DetectorConfig
 from service.core.detector import Detector, colour_lut
@@ -96,7 +96,6 @@ __all__ = [
     "check_name",
     "decode_enrolment",
     "decode_mask",
-    "encode_enrolment",
     "enrol",
     "enrol_by_reference",
     "enrolment_to_dict",
@@ -1010,7 +1009,7 @@ class TargetRegistry:
 # --------------------------------------------------------------------------------------------
 
 # The layout and the encoder are the client's (client/enrolment.py), as the wire frame's are in
-# client/wire.py: one codec for both sides.  ``encode_enrolment`` is re-exported from here.
+# client/wire.py: one codec for both sides.
 
 
 def decode_enrolment(

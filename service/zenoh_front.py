@@ -11,7 +11,7 @@ key                               who                         payload
 ``<prefix>/<robot>/detect``       service queryable           query: wire frame; reply: JSON
                                                               result, or ``reply_err`` + error
 ``<prefix>/targets/<name>/enrol``  service queryable          query: enrolment payload
-                                                              (``service.targets.encode_enrolment``:
+                                                              (``client.enrolment.encode_enrolment``:
                                                               ``FCME`` header + wire frames +
                                                               masks), or by reference a JSON
                                                               object (first non-blank byte

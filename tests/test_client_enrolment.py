@@ -453,7 +453,6 @@ def test_the_service_decodes_the_clients_enrolment_payload(paint: Paint, person_
     from service import targets
     from service.frames import frame_from_wire
 
-    assert targets.encode_enrolment is encode_enrolment
     frame = paint(NAVY, 0, "codec")
     examples = enrol_examples([(frame, person_mask)], [(frame, 3)])
     data = encode_enrolment(

@@ -32,6 +32,7 @@ import zenoh
 from servers import ThreadServer
 
 from client import wire
+from client.enrolment import encode_enrolment
 from service import cli
 from service.app import create_app
 from service.core.detector import Detector
@@ -49,7 +50,6 @@ from service.targets import (
     FrameRef,
     TargetRegistry,
     decode_enrolment,
-    encode_enrolment,
     enrol,
     load_generic_negatives,
     pennfudan_person_pixels,
@@ -470,12 +470,12 @@ def test_zenoh_enrolment_while_frames_flow(
             while not publisher.matching_status.matching and time.monotonic() < deadline:
                 time.sleep(0.01)
             stop = threading.Event()
+            published = [0]  # frames put so far; frame f<i> is the i-th
 
             def publish_forever() -> None:
-                i = 0
                 while not stop.is_set():
-                    publisher.put(_wire(replace(later, frame_id=f"f{i}")))
-                    i += 1
+                    publisher.put(_wire(replace(later, frame_id=f"f{published[0]}")))
+                    published[0] += 1
                     time.sleep(0.02)
 
             pump = threading.Thread(target=publish_forever)
@@ -485,6 +485,7 @@ def test_zenoh_enrolment_while_frames_flow(
                 (reply,) = list(
                     enrol_q.get(payload=encode_enrolment([(_wire(frame), person_mask, None, "positive")]))
                 )
+                boundary = published[0]  # frames from f<boundary> on were put after the reply
                 assert reply.ok is not None, reply.err and reply.err.payload.to_bytes()
                 answer = json.loads(reply.ok.payload.to_bytes())
                 bad = robot.declare_querier("fcm/targets/navy/enrol", timeout=WAIT)
@@ -498,24 +499,24 @@ def test_zenoh_enrolment_while_frames_flow(
                         )
                     )
                 )
+                seen = [first]
+                while int(seen[-1]["frame_id"][1:]) < boundary + 2:  # frames put after the reply
+                    seen.append(results.get(timeout=WAIT))
             finally:
                 stop.set()
                 pump.join()
-            seen = [first]
-            while True:
-                try:
-                    seen.append(results.get(timeout=2.0))
-                except queue.Empty:
-                    break
         assert front.detector is registry.detector
     assert answer["target"]["name"] == "navy" and answer["target"]["n_positives"] == 1
     for response, code in ((refused, "bad_example"), (bad_name, "bad_name"), (no_colour, "bad_example")):
         assert response.err is not None
         assert json.loads(response.err.payload.to_bytes())["error"]["code"] == code
-    names = [frozenset(r["domains"][0]["targets"]) for r in seen if "domains" in r]
     assert all("error" not in r for r in seen)
-    assert set(names) <= {frozenset(), frozenset({"navy"})}
-    assert names[0] == frozenset() and names[-1] == frozenset({"navy"})
+    names = {int(r["frame_id"][1:]): frozenset(r["domains"][0]["targets"]) for r in seen}
+    assert set(names.values()) <= {frozenset(), frozenset({"navy"})}
+    assert names[int(first["frame_id"][1:])] == frozenset()
+    # Every frame put after the enrolment's reply is detected with the new target.
+    after = [name for i, name in names.items() if i >= boundary]
+    assert after and all(name == frozenset({"navy"}) for name in after)
     assert (models_dir / "targets" / "navy.json").is_file()
 
 
