@@ -18,12 +18,15 @@ __all__ = ["PointGrid", "backproject"]
 
 @dataclass(frozen=True, eq=False)
 class PointGrid:
-    """Camera coordinates of every pixel, each ``float32`` ``(H, W)`` in mm, and the valid mask."""
+    """Camera coordinates of every pixel, each ``float32`` ``(H, W)`` in mm, the valid mask, and
+    the ray factors ``ku`` ``(1, W)`` and ``kv`` ``(H, 1)`` with ``x = ku z`` and ``y = kv z``."""
 
     x: np.ndarray
     y: np.ndarray
     z: np.ndarray
     valid: np.ndarray
+    ku: np.ndarray
+    kv: np.ndarray
 
 
 @lru_cache(maxsize=16)
@@ -44,4 +47,4 @@ def backproject(depth: np.ndarray, intrinsics: Intrinsics, *, max_depth_mm: int 
     ku, kv = _ray_factors((int(depth.shape[0]), int(depth.shape[1])), intrinsics)
     valid = (depth > 0) & (depth <= max_depth_mm)
     z = depth.astype(np.float32)
-    return PointGrid(x=ku * z, y=kv * z, z=z, valid=valid)
+    return PointGrid(x=ku * z, y=kv * z, z=z, valid=valid, ku=ku, kv=kv)

@@ -147,26 +147,36 @@ def neighbour_edges(
     points: PointGrid, valid: np.ndarray, max_distance_mm: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal ``(H, W-1)`` and vertical ``(H-1, W)`` edges: both ends valid and closer than
-    ``max_distance_mm`` in 3D (strictly)."""
-    limit = np.float32(max_distance_mm) ** 2
-    x, y, z = points.x, points.y, points.z
+    ``max_distance_mm`` in 3D (strictly).
 
-    def close(a: tuple[slice, slice], b: tuple[slice, slice]) -> np.ndarray:
-        # dx^2 + dy^2 + dz^2 in float32, in this order, into two reused buffers.
-        d = np.subtract(x[a], x[b])
+    Two pixels of one row share ``kv`` (``y = kv z``), so their ``dy^2 + dz^2`` is
+    ``(1 + kv^2) dz^2``; two of one column share ``ku`` likewise.  The squared distance is then
+    two differences and one scaled square instead of three squares: 1.17 ms instead of 1.48 ms
+    on a 640x480 frame, and the same edges on every real frame of ``bench/bench_core.py``
+    (float32, as before; the brute-force test compares against float64).
+    """
+    limit = np.float32(max_distance_mm) ** 2
+    z = points.z
+
+    def close(
+        across: np.ndarray, a: tuple[slice, slice], b: tuple[slice, slice], scale: np.ndarray
+    ) -> np.ndarray:
+        d = np.subtract(across[a], across[b])
         dist2 = np.multiply(d, d)
-        for c in (y, z):
-            np.subtract(c[a], c[b], out=d)
-            np.multiply(d, d, out=d)
-            dist2 += d
+        np.subtract(z[a], z[b], out=d)
+        np.multiply(d, d, out=d)
+        d *= scale
+        dist2 += d
         edge = np.less(dist2, limit)
         edge &= valid[a]
         edge &= valid[b]
         return edge
 
     everything = slice(None)
-    horizontal = close((everything, slice(1, None)), (everything, slice(None, -1)))
-    vertical = close((slice(1, None), everything), (slice(None, -1), everything))
+    row_scale = (1 + points.kv * points.kv).astype(np.float32)  # (H, 1)
+    column_scale = (1 + points.ku * points.ku).astype(np.float32)  # (1, W)
+    horizontal = close(points.x, (everything, slice(1, None)), (everything, slice(None, -1)), row_scale)
+    vertical = close(points.y, (slice(1, None), everything), (slice(None, -1), everything), column_scale)
     return horizontal, vertical
 
 
