@@ -186,17 +186,13 @@ def label_domains(points: PointGrid, valid: np.ndarray, max_distance_mm: float =
     horizontal, vertical = neighbour_edges(points, valid, max_distance_mm)
 
     # 1. Runs: a valid pixel starts a run unless a horizontal edge joins it to its left
-    #    neighbour, and ends one unless a horizontal edge joins it to its right neighbour.
-    starts = valid.copy()
-    starts[:, 1:] &= ~horizontal
-    ends = valid.copy()
-    ends[:, :-1] &= ~horizontal
+    #    neighbour; a run is contiguous in raster order, so it ends where the next one starts.
+    joined_left = np.zeros((height, width), dtype=bool)
+    joined_left[:, 1:] = horizontal
     pixels = np.flatnonzero(valid)
-    # A run is contiguous in raster order, so its length is end - start + 1.
-    run_lengths = np.flatnonzero(ends) - np.flatnonzero(starts) + 1
-    n_runs = len(run_lengths)
-    run_starts = np.zeros(n_runs, dtype=np.intp)
-    np.cumsum(run_lengths[:-1], out=run_starts[1:])
+    run_starts = np.flatnonzero(~joined_left.reshape(-1)[pixels])
+    run_lengths = np.diff(run_starts, append=len(pixels))
+    n_runs = len(run_starts)
     run_of_pixel = np.full(height * width, -1, dtype=np.int32)  # (a scatter: 2x faster than a cumsum)
     run_of_pixel[pixels] = np.repeat(np.arange(n_runs, dtype=np.int32), run_lengths)
     run_of_pixel = run_of_pixel.reshape(height, width)
