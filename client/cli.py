@@ -1,14 +1,22 @@
-"""``fcm-people send`` and ``fcm-people record``: the robot side of the command line.
+"""``fcm-people send``, ``record`` and ``targets``, and ``enrol --to``: the robot and operator side
+of the command line.
 
-The service's CLI adds these with :func:`add_client_parsers`; they import only the client.
+The service's CLI adds these with :func:`add_client_parsers` (and its ``enrol`` command hands
+``--to`` to :func:`enrol_remote`); they import only the client.
 
     fcm-people send --source realsense --to zenoh --robot r1
     fcm-people send --source replay:walk/ --to http://10.0.0.5:8000 --robot r1 --fps 10
     fcm-people record --source k4a --out walk/ --frames 300
+    fcm-people enrol alice --depth d.png --color c.png --mask m.png --intrinsics 525,525,320,240 \
+        --to http://10.0.0.5:8000                    # or --to zenoh [--connect E] [--key-prefix P]
+    fcm-people enrol alice --ref r1/r1-000412/0 --to zenoh    # a domain the service detected recently
+    fcm-people targets --to http://10.0.0.5:8000 [--delete alice]
 
 ``send`` shows one refreshed status line on stderr (rate, latency, humans, targets, drops);
-``--json`` also prints every result as one JSON line on stdout.  Exit status: 0 done (or
-Ctrl-C), 1 a capture or connection error (one line, no traceback), 2 bad arguments.
+``--json`` also prints every result as one JSON line on stdout.  ``enrol --to`` and ``targets``
+print what the service answered (``--json``: its JSON reply, the error payload included).
+Exit status: 0 done (or Ctrl-C), 1 a capture, connection or service error (one line, no
+traceback; a service refusal gives its code and message), 2 bad arguments or unreadable files.
 """
 
 from __future__ import annotations
@@ -23,14 +31,27 @@ import threading
 import time
 from collections import deque
 from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
 from typing import Any, TextIO
 
-from .alloc import keep_large_buffers
-from .capture import BACKENDS, BaseSource, CameraIntrinsics, open_source, record
-from .errors import ClientError
-from .results import DetectionResult
+import numpy as np
 
-__all__ = ["add_client_parsers", "main"]
+from .alloc import keep_large_buffers
+from .capture import BACKENDS, BaseSource, CameraIntrinsics, CapturedFrame, open_source, record
+from .capture.png import PngError, decode_png
+from .enrolment import Example, Reference
+from .errors import ClientError, DetectTimeout, ServiceError
+from .results import DetectionResult, EnrolmentResult, TargetInfo
+
+__all__ = [
+    "add_client_parsers",
+    "add_remote_arguments",
+    "enrol_remote",
+    "example_files",
+    "main",
+    "remote_flags_given",
+]
 
 _SOURCE_HELP = (
     f"{'|'.join(b for b in BACKENDS if b != 'replay')}|replay:PATH; a device or recording may follow "
@@ -99,6 +120,56 @@ def add_client_parsers(subparsers: Any) -> None:
     _add_source_args(rec)
     rec.add_argument("--out", "-o", required=True, help="new (or empty) session directory")
     rec.set_defaults(handler=_record, realtime=False)
+
+    targets = subparsers.add_parser(
+        "targets",
+        help="list the target persons a running service searches for, or delete one",
+        description="List the targets of a running service (name, threshold, what each was learned "
+        "from, when), or delete one with --delete NAME.  Listing needs HTTP: over Zenoh the service "
+        "answers enrol and delete only.",
+    )
+    targets.add_argument("--delete", metavar="NAME", help="stop searching for NAME and delete its profile")
+    targets.add_argument("--json", action="store_true", help="print the service's reply as JSON")
+    add_remote_arguments(targets, required=True)
+    targets.set_defaults(handler=_targets)
+
+
+def add_remote_arguments(
+    parser: argparse.ArgumentParser, *, required: bool, mode_flags: Sequence[str] = ("--mode", "-m")
+) -> None:
+    """``--to http://HOST:PORT | zenoh``, ``--timeout``, ``--wait`` and the Zenoh flags of ``send``.
+
+    ``mode_flags`` name the Zenoh mode option (``enrol`` has ``--mode`` for the pipeline, so it
+    passes ``("--zenoh-mode",)``); its value is ``args.zenoh_mode``.  The Zenoh flags default to
+    None (``--key-prefix`` too: ``fcm`` is applied when it is used) so that
+    :func:`remote_flags_given` can tell which were given.
+    """
+    dest = parser.add_argument_group("running service")
+    dest.add_argument(
+        "--to",
+        required=required,
+        metavar="http://HOST:PORT|zenoh",
+        help="the running service: http://HOST:PORT or zenoh"
+        + ("" if required else " (without it: learn from the files and write MODELS/targets/NAME.json)"),
+    )
+    dest.add_argument(
+        "--timeout", type=float, default=10.0, help="seconds to wait for the answer (default 10)"
+    )
+    dest.add_argument(
+        "--wait",
+        type=float,
+        default=5.0,
+        help="zenoh: seconds to wait for the service to be seen (default 5)",
+    )
+    z = parser.add_argument_group("Zenoh (with --to zenoh; flags as in zenoh's own tools)")
+    z.add_argument(
+        *mode_flags, dest="zenoh_mode", choices=["peer", "client"], help="Zenoh mode (default peer)"
+    )
+    z.add_argument("--connect", "-e", action="append", help="endpoint to connect to (repeatable)")
+    z.add_argument("--listen", "-l", action="append", help="endpoint to listen on (repeatable)")
+    z.add_argument("--config", "-c", help="Zenoh JSON5 configuration file")
+    z.add_argument("--key-prefix", help="key prefix, as the service's (default fcm)")
+    parser.set_defaults(zenoh_mode_flag=mode_flags[0])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -220,11 +291,6 @@ def _sender(args: argparse.Namespace, robot: str, on_result: Any) -> Any:
     )
 
 
-def _fail(command: str, message: str) -> int:
-    print(f"fcm-people {command}: error: {message}", file=sys.stderr)
-    return 1
-
-
 def _send(args: argparse.Namespace) -> int:
     robot = args.robot or _default_robot()
     keep_large_buffers()  # ~2-6 ms less per 1.5 MB frame (see client.alloc)
@@ -299,8 +365,312 @@ def _record(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------------------
+# a running service's targets: enrol --to, targets
+# ------------------------------------------------------------------------------------------------
+
+_CLI_ROBOT = "fcm-people-cli"  # the Zenoh sender's robot id: it publishes no frame
+_ZENOH_FLAGS = {
+    "zenoh_mode": "--zenoh-mode",
+    "connect": "--connect",
+    "listen": "--listen",
+    "config": "--config",
+    "key_prefix": "--key-prefix",
+}
+_FILE_FLAGS = ("depth", "color", "mask", "domain_id")
+
+
+def _zenoh_flags_given(args: argparse.Namespace) -> list[str]:
+    flags = {**_ZENOH_FLAGS, "zenoh_mode": getattr(args, "zenoh_mode_flag", "--zenoh-mode")}
+    return [flag for dest, flag in flags.items() if getattr(args, dest, None) is not None]
+
+
+def remote_flags_given(args: argparse.Namespace) -> list[str]:
+    """The flags of ``args`` that only make sense with ``--to`` (for a clear error without it)."""
+    flags = [f"--{name.replace('_', '-')}" for name in ("ref", "negative_ref") if getattr(args, name, None)]
+    return flags + _zenoh_flags_given(args)
+
+
+def example_files(args: argparse.Namespace) -> list[tuple[str, str, str, str | None, int | None]]:
+    """The examples of ``enrol``'s file flags: ``(role, depth, colour, mask or None, domain id or None)``.
+
+    The i-th ``--depth``, ``--color`` and ``--mask`` (or ``--domain-id``) form positive example
+    i; ``--negative-*`` likewise.  Raises ``ValueError`` when the counts do not pair up or there
+    is no positive example.
+    """
+    out: list[tuple[str, str, str, str | None, int | None]] = []
+    for role, prefix in (("positive", ""), ("negative", "negative_")):
+        depths, colours, masks, ids = (getattr(args, f"{prefix}{kind}") or [] for kind in _FILE_FLAGS)
+        flag = prefix.replace("_", "-")
+        if role == "positive" and not depths:
+            raise ValueError("give at least one example: --depth D.png --color C.png --mask M.png")
+        if len(colours) != len(depths) or (masks and ids) or len(masks or ids) != len(depths):
+            raise ValueError(
+                f"--{flag}depth, --{flag}color and --{flag}mask (or --{flag}domain-id) must be given "
+                f"the same number of times, the i-th of each forming example i; got {len(depths)}, "
+                f"{len(colours)}, {len(masks)} and {len(ids)}"
+            )
+        for i, (depth, colour) in enumerate(zip(depths, colours, strict=True)):
+            out.append((role, depth, colour, masks[i] if masks else None, None if masks else ids[i]))
+    return out
+
+
+def _read_image(path: str, what: str) -> np.ndarray:
+    """An image file as numpy (colour as RGB): OpenCV when installed, else the client's PNG reader."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{what} {path}: cannot read it ({exc.strerror or exc})") from None
+    try:
+        import cv2
+    except ImportError:  # a client-only install: PNGs still read
+        try:
+            return decode_png(data, f"{what} {path}")
+        except PngError as exc:
+            hint = "other formats need OpenCV: pip install opencv-python-headless"
+            raise ValueError(f"{exc} ({hint})") from None
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    if image is None:
+        raise ValueError(f"{what} {path}: not a readable image")
+    if image.ndim == 3:
+        image = image[:, :, 2::-1] if image.shape[2] >= 3 else image[:, :, 0]
+    return np.ascontiguousarray(image)
+
+
+def _read_example(
+    depth_path: str, colour_path: str, mask_path: str | None, intrinsics: CameraIntrinsics
+) -> tuple[CapturedFrame, np.ndarray | None]:
+    depth = _read_image(depth_path, "depth")
+    if depth.ndim != 2 or depth.dtype != np.uint16:
+        raise ValueError(
+            f"depth {depth_path}: a {depth.dtype} image of shape {depth.shape}; expected a 16-bit "
+            "single-channel depth image in millimetres"
+        )
+    colour = _read_image(colour_path, "color")
+    if colour.ndim == 2:
+        colour = np.repeat(colour[:, :, None], 3, axis=2)
+    if colour.dtype != np.uint8 or colour.shape[:2] != depth.shape:
+        raise ValueError(
+            f"color {colour_path}: a {colour.dtype} image of shape {colour.shape}; expected an 8-bit "
+            f"colour image registered to the depth image {depth_path} ({depth.shape[0]} x {depth.shape[1]})"
+        )
+    frame = CapturedFrame(depth=depth, intrinsics=intrinsics, color=colour, frame_id=Path(depth_path).name)
+    if mask_path is None:
+        return frame, None
+    mask = _read_image(mask_path, "mask")
+    return frame, np.asarray(mask.any(axis=2) if mask.ndim == 3 else mask != 0)
+
+
+def _reference(text: str, flag: str) -> Reference:
+    """``ROBOT/FRAME_ID/DOMAIN_ID`` (the frame id may hold ``/``: the robot id cannot)."""
+    robot, _, rest = text.partition("/")
+    frame_id, _, domain = rest.rpartition("/")
+    try:
+        domain_id = int(domain)
+    except ValueError:
+        domain_id = -1
+    if not robot or not frame_id or domain_id < 0:
+        raise ValueError(
+            f"{flag}: expected ROBOT/FRAME_ID/DOMAIN_ID (robot http for frames sent to /v1/detect), "
+            f"got {text!r}"
+        )
+    return robot, frame_id, domain_id
+
+
+def _open_service(args: argparse.Namespace, floor: dict[str, Any]) -> tuple[Any, dict[str, float]]:
+    """An open :class:`~client.http.HttpClient` or :class:`~client.zenoh_sender.ZenohSender` for
+    ``--to``, and the keywords of its calls (the sender takes its timeout per call)."""
+    to = args.to
+    if to.startswith(("http://", "https://")):
+        zenoh_only = _zenoh_flags_given(args)
+        if zenoh_only:
+            raise ValueError(f"{', '.join(zenoh_only)}: only with --to zenoh")
+        from .http import HttpClient
+
+        return HttpClient(to, timeout=args.timeout, **floor), {}
+    if to != "zenoh":
+        raise ValueError(f"--to: expected http://HOST:PORT or zenoh, got {to!r}")
+    from .zenoh_sender import ZenohSender
+
+    sender = ZenohSender(
+        _CLI_ROBOT,
+        prefix=args.key_prefix or "fcm",
+        mode=args.zenoh_mode,
+        connect=args.connect or (),
+        listen=args.listen or (),
+        config_file=args.config,
+        **floor,
+    ).open()
+    if args.wait > 0 and not sender.wait_for_service(args.wait):
+        sender.close()
+        raise DetectTimeout(
+            f"no service seen over Zenoh within {args.wait} s (key prefix {sender.prefix!r}; is it running, "
+            "and reachable: --connect ENDPOINT?)"
+        )
+    return sender, {"timeout": args.timeout}
+
+
+def _fail(command: str, message: str, status: int = 1) -> int:
+    print(f"fcm-people {command}: error: {' '.join(message.splitlines())}", file=sys.stderr)
+    return status
+
+
+def _service_failure(command: str, exc: ClientError, json_out: bool) -> int:
+    """One line on stderr; with ``--json`` also the service's error payload on stdout."""
+    if json_out and isinstance(exc, ServiceError):
+        print(json.dumps({"error": {"code": exc.code, "message": exc.message}, "frame_id": exc.frame_id}))
+    return _fail(command, str(exc))
+
+
+def _print_enrolment(result: EnrolmentResult, to: str) -> None:
+    target = result.target
+    negatives = ", ".join(f"{k} {v}" for k, v in target.negatives.items()) or "none"
+    service_ms = result.timings.get("total_ms")
+    took = "" if service_ms is None else f"; {service_ms:.1f} ms"
+    if result.latency_ms is not None:
+        took += f" ({result.latency_ms:.1f} ms round trip)"
+    print(
+        f"target {target.name} {'replaced' if result.replaced else 'enrolled'} on {to}: "
+        f"{target.n_positives} positive(s), negatives {negatives}; threshold {target.threshold}{took}"
+    )
+    for entry in target.provenance.get("examples") or []:
+        where = entry.get("frame_id")
+        if entry.get("robot") is not None:
+            where = f"{entry['robot']}/{where}"
+        human = entry.get("human")
+        print(
+            f"  {entry.get('role')} {where}: domain {entry.get('domain_id')} "
+            f"({entry.get('domain_pixels')} px, human {'?' if human is None else f'{human:.3f}'})"
+        )
+    for warning in result.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+
+
+def enrol_remote(args: argparse.Namespace) -> int:
+    """``fcm-people enrol NAME ... --to http://HOST:PORT | zenoh``: teach a running service.
+
+    The examples are the local command's files (read here, sent through the client library) or
+    ``--ref ROBOT/FRAME_ID/DOMAIN_ID`` (``--negative-ref``): domains of frames the service
+    detected recently, nothing uploaded.
+    """
+    try:
+        refs = [_reference(r, "--ref") for r in args.ref or []]
+        negative_refs = [_reference(r, "--negative-ref") for r in args.negative_ref or []]
+        file_flags = [
+            f"--{prefix}{kind.replace('_', '-')}"
+            for prefix in ("", "negative-")
+            for kind in _FILE_FLAGS
+            if getattr(args, f"{prefix.replace('-', '_')}{kind}")
+        ]
+        file_flags += [
+            flag
+            for flag, value in (
+                ("--intrinsics", args.intrinsics),
+                ("--floor-plane", args.floor_plane),
+                ("--sensor-height", args.sensor_height),
+            )
+            if value is not None
+        ]
+        if getattr(args, "models", None):
+            raise ValueError("--models is for enrolment from files without --to; the service uses its own")
+        if negative_refs and not refs:
+            raise ValueError("--negative-ref needs at least one --ref (the target itself)")
+        examples: list[Example] = []
+        negatives: list[Example] = []
+        if refs:
+            if file_flags:
+                raise ValueError(
+                    f"give the examples either as files or as --ref, not both (got --ref and "
+                    f"{', '.join(file_flags)}): references are learned from the frames the service kept"
+                )
+        else:
+            files = example_files(args)
+            if not args.intrinsics:
+                raise ValueError("--intrinsics fx,fy,cx,cy is required with --depth")
+            intrinsics = CameraIntrinsics.parse(args.intrinsics)
+            for role, depth, colour, mask_path, domain_id in files:
+                frame, mask = _read_example(depth, colour, mask_path, intrinsics)
+                chosen: np.ndarray | int | None = mask if mask is not None else domain_id
+                assert chosen is not None  # example_files gives a mask or a domain id
+                (examples if role == "positive" else negatives).append((frame, chosen))
+        floor = {} if refs else _floor(args)
+        service, per_call = _open_service(args, floor)
+    except ValueError as exc:
+        return _fail(args.command, str(exc), 2)
+    except ClientError as exc:
+        return _service_failure(args.command, exc, args.json)
+    try:
+        with service:
+            if refs:
+                result = service.enrol_by_reference(
+                    args.name, refs, negative_refs, args.threshold, **per_call
+                )
+            else:
+                result = service.enrol(
+                    args.name,
+                    examples,
+                    negatives=negatives,
+                    threshold=args.threshold,
+                    **per_call,
+                )
+    except ValueError as exc:  # what the client refuses to send (a name with '/', ...)
+        return _fail(args.command, str(exc), 2)
+    except ClientError as exc:
+        return _service_failure(args.command, exc, args.json)
+    if args.json:
+        print(json.dumps(dict(result.raw)))
+    else:
+        _print_enrolment(result, args.to)
+    return 0
+
+
+def _target_line(target: TargetInfo) -> str:
+    negatives = ", ".join(f"{k} {v}" for k, v in target.negatives.items()) or "-"
+    positives = "-" if target.n_positives is None else target.n_positives
+    return (
+        f"{target.name}  threshold {target.threshold}  fuzziness {target.fuzziness}  positives {positives}  "
+        f"negatives {negatives}  {target.date or 'no date'}{'  fixed' if target.fixed else ''}"
+    )
+
+
+def _targets(args: argparse.Namespace) -> int:
+    """``fcm-people targets --to ... [--delete NAME]``."""
+    try:
+        if args.delete is None and args.to == "zenoh":
+            raise ValueError(
+                "listing targets needs --to http://HOST:PORT: over Zenoh the service answers enrol and "
+                "delete only (--delete NAME works)"
+            )
+        service, per_call = _open_service(args, {})
+    except ValueError as exc:
+        return _fail("targets", str(exc), 2)
+    except ClientError as exc:
+        return _service_failure("targets", exc, args.json)
+    try:
+        with service:
+            if args.delete is not None:
+                service.delete_target(args.delete, **per_call)
+                listed: list[TargetInfo] = []
+            else:
+                listed = service.targets()
+    except ValueError as exc:
+        return _fail("targets", str(exc), 2)
+    except ClientError as exc:
+        return _service_failure("targets", exc, args.json)
+    if args.delete is not None:
+        print(json.dumps({"deleted": args.delete}) if args.json else f"target {args.delete} deleted")
+    elif args.json:
+        print(json.dumps({"targets": [asdict(t) for t in listed]}))
+    elif not listed:
+        print(f"no targets on {args.to}")
+    else:
+        for target in listed:
+            print(_target_line(target))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m client.cli send|record ...`` (the same as ``fcm-people send|record``)."""
+    """``python -m client.cli send|record|targets ...`` (the same as ``fcm-people send|record|targets``)."""
     parser = argparse.ArgumentParser(prog="fcm-people", description=__doc__.split("\n\n")[0])
     add_client_parsers(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

@@ -6,6 +6,9 @@
     fcm-people train [--data DIR] [--out models/] [--seed 0]
     fcm-people enrol NAME --depth D.png --color C.png --mask M.png [--depth ... --color ... --mask ...] \
         --intrinsics fx,fy,cx,cy [--floor-plane ... | --sensor-height H] [--negative-depth ...] [--models DIR]
+    fcm-people enrol NAME (the same files | --ref ROBOT/FRAME_ID/DOMAIN_ID ...) \
+        --to http://HOST:PORT | --to zenoh [--connect E] [--key-prefix P]     (a running service)
+    fcm-people targets --to http://HOST:PORT | zenoh [--delete NAME]
     fcm-people serve [--host 127.0.0.1] [--port 8000] [--mode peer|client|router] [--connect E]
         [--listen E] [--config ZENOH.json5] [--no-zenoh] [--models DIR] ...   (flags override FCM_PEOPLE_*)
 """
@@ -84,9 +87,21 @@ def _detect(args: argparse.Namespace) -> int:
 
 
 def _enrol(args: argparse.Namespace) -> int:
+    from client.cli import enrol_remote, example_files, remote_flags_given
+
+    if args.to is not None:  # a running service, through the client library
+        return enrol_remote(args)
+    remote_only = remote_flags_given(args)
+    if remote_only:
+        raise ValueError(
+            f"{', '.join(remote_only)}: only with --to http://HOST:PORT or --to zenoh (a running service; "
+            "--ref names a frame it detected)"
+        )
+
     from service.core.io import frame_from_files
     from service.core.loading import default_models_dir, load_detector
     from service.targets import (
+        DEFAULT_THRESHOLD,
         EnrolmentError,
         Example,
         TargetRegistry,
@@ -97,34 +112,23 @@ def _enrol(args: argparse.Namespace) -> int:
 
     try:
         check_name(args.name)
+        files = example_files(args)
         floor = _floor_from_args(args)
+        if not args.intrinsics:
+            raise FrameError("--intrinsics fx,fy,cx,cy is required with --depth")
         intrinsics = Intrinsics.parse(args.intrinsics)
         examples: list[Example] = []
-        for role, prefix in (("positive", ""), ("negative", "negative_")):
-            depths = getattr(args, f"{prefix}depth") or []
-            colours = getattr(args, f"{prefix}color") or []
-            masks = getattr(args, f"{prefix}mask") or []
-            ids = getattr(args, f"{prefix}domain_id") or []
-            flag = prefix.replace("_", "-")
-            if role == "positive" and not depths:
-                raise EnrolmentError("give at least one example: --depth D.png --color C.png --mask M.png")
-            if len(colours) != len(depths) or (masks and ids) or len(masks or ids) != len(depths):
-                raise EnrolmentError(
-                    f"--{flag}depth, --{flag}color and --{flag}mask (or --{flag}domain-id) must be given "
-                    f"the same number of times, the i-th of each forming example i; got {len(depths)}, "
-                    f"{len(colours)}, "
-                    f"{len(masks)} and {len(ids)}"
-                )
-            for i, (depth, colour) in enumerate(zip(depths, colours, strict=True)):
-                frame = frame_from_files(
-                    depth, colour, intrinsics=intrinsics, floor=floor, frame_id=Path(depth).name
-                )
-                mask = decode_mask(Path(masks[i]).read_bytes(), masks[i]) if masks else None
-                examples.append(Example(frame, mask, None if masks else ids[i], role))  # type: ignore[arg-type]
+        for role, depth, colour, mask_path, domain_id in files:
+            frame = frame_from_files(
+                depth, colour, intrinsics=intrinsics, floor=floor, frame_id=Path(depth).name
+            )
+            mask = None if mask_path is None else decode_mask(Path(mask_path).read_bytes(), mask_path)
+            examples.append(Example(frame, mask, domain_id, role))  # type: ignore[arg-type]
         detector = load_detector(args.models, mode=args.mode)
         models_dir = Path(args.models) if args.models else default_models_dir()
         registry = TargetRegistry.for_models_dir(detector, models_dir)
-        result = registry.enrol(args.name, examples, threshold=args.threshold, command="fcm-people enrol")
+        threshold = DEFAULT_THRESHOLD if args.threshold is None else args.threshold
+        result = registry.enrol(args.name, examples, threshold=threshold, command="fcm-people enrol")
     except EnrolmentError as exc:
         raise ValueError(str(exc)) from None
     if args.json:
@@ -148,12 +152,17 @@ def _enrol(args: argparse.Namespace) -> int:
 
 
 def _add_enrol(commands: argparse._SubParsersAction) -> None:
+    from client.cli import add_remote_arguments
+
     enrol = commands.add_parser(
         "enrol",
-        help="learn a target person's clothes from examples and save the profile",
+        help="learn a target person's clothes from examples, here or in a running service",
         description="Learn target NAME from examples: the i-th --depth, --color and --mask (or --domain-id) "
-        "form example i; the profile is written to MODELS/targets/NAME.json and a running service "
-        "loads it at its next start (enrol over HTTP or Zenoh to change a running one).",
+        "form example i.  Without --to the profile is written to MODELS/targets/NAME.json and a running "
+        "service loads it at its next start; with --to http://HOST:PORT or --to zenoh the files are "
+        "sent to the running service, which searches for NAME from its next frame on.  With --to, "
+        "--ref ROBOT/FRAME_ID/DOMAIN_ID instead names a domain of a frame the service detected "
+        "recently (robot http for frames sent to /v1/detect): nothing is uploaded.",
     )
     enrol.add_argument("name", help="target name, [a-z0-9_-]{1,64}")
     enrol.add_argument("--depth", action="append", help="16-bit depth image, mm (repeat per example)")
@@ -166,11 +175,23 @@ def _add_enrol(commands: argparse._SubParsersAction) -> None:
     enrol.add_argument("--negative-color", action="append", help="negative example colour (repeat)")
     enrol.add_argument("--negative-mask", action="append", help="negative example mask (repeat)")
     enrol.add_argument("--negative-domain-id", type=int, action="append", help="negative example domain id")
-    enrol.add_argument("--intrinsics", required=True, help="fx,fy,cx,cy in pixels")
+    enrol.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels (required with --depth)")
     add_floor_arguments(enrol)
-    enrol.add_argument("--threshold", type=float, default=0.65, help="decision threshold (default 0.65)")
+    enrol.add_argument(
+        "--ref",
+        action="append",
+        metavar="ROBOT/FRAME_ID/DOMAIN_ID",
+        help="with --to: a domain of a frame the service detected recently (repeat), instead of files",
+    )
+    enrol.add_argument(
+        "--negative-ref", action="append", metavar="ROBOT/FRAME_ID/DOMAIN_ID", help="with --to: a negative"
+    )
+    enrol.add_argument("--threshold", type=float, help="decision threshold (default: 0.65, the service's)")
     add_model_arguments(enrol, target=False)
-    enrol.add_argument("--json", action="store_true", help="print the enrolment as JSON")
+    enrol.add_argument(
+        "--json", action="store_true", help="print the enrolment (the service's reply) as JSON"
+    )
+    add_remote_arguments(enrol, required=False, mode_flags=("--zenoh-mode",))
     enrol.set_defaults(handler=_enrol)
 
 
