@@ -39,9 +39,9 @@ import numpy as np
 
 from .alloc import keep_large_buffers
 from .capture import BACKENDS, BaseSource, CameraIntrinsics, CapturedFrame, open_source, record
-from .capture.png import PngError, decode_png
+from .capture.files import read_image
 from .enrolment import Example, Reference
-from .errors import ClientError, DetectTimeout, ServiceError
+from .errors import CaptureError, ClientError, DetectTimeout, ServiceError
 from .results import DetectionResult, EnrolmentResult, TargetInfo
 
 __all__ = [
@@ -416,25 +416,11 @@ def example_files(args: argparse.Namespace) -> list[tuple[str, str, str, str | N
 
 
 def _read_image(path: str, what: str) -> np.ndarray:
-    """An image file as numpy (colour as RGB): OpenCV when installed, else the client's PNG reader."""
+    """:func:`client.capture.files.read_image`, its refusal as a ``ValueError`` (a usage error)."""
     try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise ValueError(f"{what} {path}: cannot read it ({exc.strerror or exc})") from None
-    try:
-        import cv2
-    except ImportError:  # a client-only install: PNGs still read
-        try:
-            return decode_png(data, f"{what} {path}")
-        except PngError as exc:
-            hint = "other formats need OpenCV: pip install opencv-python-headless"
-            raise ValueError(f"{exc} ({hint})") from None
-    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
-    if image is None:
-        raise ValueError(f"{what} {path}: not a readable image")
-    if image.ndim == 3:
-        image = image[:, :, 2::-1] if image.shape[2] >= 3 else image[:, :, 0]
-    return np.ascontiguousarray(image)
+        return read_image(Path(path), what)
+    except CaptureError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def _read_example(

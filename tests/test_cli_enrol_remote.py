@@ -404,7 +404,7 @@ def test_no_service_gives_one_line(files: dict[str, str], zenoh_conf: Path) -> N
                 "--to",
                 "http://127.0.0.1:1",
             ],
-            "depth missing.png: cannot read it",
+            "depth: cannot read missing.png",
         ),
         (
             [

@@ -10,8 +10,10 @@ A directory laid out one of two ways (colour optional, matched by name):
 
 or one depth image file (its colour found by the same rules).  Depth is a 16-bit image of
 ``depth_unit_mm`` millimetres per unit (1 by default; TUM's 1/5000 m is 0.2); colour must be
-registered to it (same size).  Image files carry no intrinsics: give them.  PNGs are read with
-the client's own decoder; JPEG, TIFF and others need OpenCV, imported only then.
+registered to it (same size).  Image files carry no intrinsics: give them.  Images are read with
+OpenCV when it is installed; without it, PNGs with the client's own decoder (JPEG, TIFF and
+others then need OpenCV).  The decoder first came first, but on PNGs filtered Average or Paeth
+(most writers' choice) it takes about 1 s per VGA image against OpenCV's 10 ms.
 
 PCD
 ---
@@ -31,7 +33,7 @@ import numpy as np
 
 from ..errors import CaptureError
 from .base import BaseSource, CameraIntrinsics, CapturedFrame, Pacer
-from .png import PngError, read_png
+from .png import PngError, decode_png
 
 __all__ = ["ImagePairSource", "PcdSource", "find_image_pairs"]
 
@@ -76,23 +78,27 @@ def find_image_pairs(path: str | os.PathLike[str]) -> list[tuple[Path, Path | No
     return [(d, _colour_for(d)) for d in depths]
 
 
-def _read_image(path: Path) -> np.ndarray:
-    if path.suffix.lower() == ".png":
-        try:
-            return read_png(path)
-        except PngError:
-            pass  # an unusual PNG (interlaced, 1-bit ...): OpenCV may still read it
-        except OSError as exc:
-            raise CaptureError(f"replay: cannot read {path} ({exc.strerror or exc})") from None
+def read_image(path: Path, what: str = "replay") -> np.ndarray:
+    """An image file as numpy (colour as RGB, alpha dropped), exactly as stored (16-bit stays
+    16-bit): OpenCV when it is installed, else the client's PNG reader (PNG only, and slow on
+    rows filtered Average or Paeth, see :mod:`client.capture.png`).  ``what`` starts the
+    :class:`CaptureError` messages."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise CaptureError(f"{what}: cannot read {path} ({exc.strerror or exc})") from None
     try:
         import cv2
-    except ImportError:
-        raise CaptureError(
-            f"replay: reading {path.suffix} images needs OpenCV", "pip install opencv-python-headless"
-        ) from None
-    image = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except ImportError:  # a client-only install: PNGs still read
+        try:
+            return decode_png(data, f"{what}: {path}")
+        except PngError as exc:
+            raise CaptureError(
+                str(exc), "other formats need OpenCV: pip install opencv-python-headless"
+            ) from None
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
     if image is None:
-        raise CaptureError(f"replay: {path} is not a readable image")
+        raise CaptureError(f"{what}: {path} is not a readable image")
     if image.ndim == 3:
         image = image[:, :, 2::-1] if image.shape[2] >= 3 else image[:, :, 0]
     return np.ascontiguousarray(image)
@@ -147,7 +153,7 @@ class ImagePairSource(BaseSource):
             self._next, self._pass = 0, self._pass + 1
         depth_path, color_path = self.pairs[self._next]
         self._next += 1
-        depth = _read_image(depth_path)
+        depth = read_image(depth_path)
         if depth.ndim != 2 or depth.dtype != np.uint16:
             raise CaptureError(
                 f"replay: {depth_path} is a {depth.dtype} image of shape {depth.shape}; "
@@ -157,7 +163,7 @@ class ImagePairSource(BaseSource):
             depth = np.clip(np.rint(depth * self.depth_unit_mm), 0, 65535).astype(np.uint16)
         color = None
         if self.color and color_path is not None:
-            color = _read_image(color_path)
+            color = read_image(color_path)
             if color.ndim == 2:
                 color = np.repeat(color[:, :, None], 3, axis=2)
             if color.dtype != np.uint8 or color.shape[:2] != depth.shape:
