@@ -37,6 +37,47 @@ def test_circle_has_single_coefficient() -> None:
     assert np.abs(c[k != 1]).max() < 1e-3
 
 
+def plain_p_type_descriptors(
+    points: np.ndarray, *, closed: bool, order: int, step: float, n_segments: int
+) -> np.ndarray:
+    """Eqs 1-3 written out plainly (the implementation before it was tuned for speed)."""
+    curve = np.asarray(points, dtype=np.float64)
+    if closed:
+        curve = np.vstack([curve, curve[:1]])
+    seg = np.hypot(*np.diff(curve, axis=0).T)
+    curve, seg = np.vstack([curve[:1], curve[1:][seg > 0]]), seg[seg > 0]
+    length = float(seg.sum())
+    n = n_segments if n_segments > 0 else max(round(length / step), 1)
+    if n <= 2 * order:
+        n = 2 * order + 1
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.linspace(0.0, length, n + 1)
+    z = np.interp(s, arc, curve[:, 0]) + 1j * np.interp(s, arc, curve[:, 1])  # eq 1
+    delta = float(np.sum(np.abs(np.diff(z)))) / n
+    spectrum = np.fft.fft(np.diff(z) / delta) / n  # eqs 2, 3
+    c = spectrum[np.concatenate([np.arange(-order, 0), np.arange(1, order + 1)]) % n]
+    return np.concatenate([c.real, c.imag])
+
+
+@pytest.mark.parametrize("n_segments", [0, 256])
+def test_descriptors_are_the_plain_computation_bit_for_bit(n_segments: int) -> None:
+    # Integer outlines as contour.py makes them, and float curves with repeated points.
+    rng = np.random.default_rng(11)
+    curves = [outer_contour(person_like_mask(scale)) for scale in (1, 2)]
+    for _ in range(20):
+        curve = np.cumsum(rng.normal(0.0, 2.0, (int(rng.integers(3, 300)), 2)), axis=0)
+        curve[rng.random(len(curve)) < 0.1] = curve[0]
+        curves += [curve, np.round(curve).astype(np.int32)]
+    for curve in curves:
+        for closed in (True, False):
+            for order in (20, 3):
+                got = p_type_descriptors(curve, closed=closed, order=order, n_segments=n_segments)
+                plain = plain_p_type_descriptors(
+                    curve, closed=closed, order=order, step=0.1, n_segments=n_segments
+                )
+                assert got.tobytes() == plain.tobytes()
+
+
 def test_feature_count_is_4n() -> None:
     assert p_type_descriptors(ellipse(100, 5, 3), closed=True, order=20).shape == (80,)
 

@@ -61,7 +61,11 @@ def outer_contour(mask: np.ndarray, *, simplify: bool = False) -> np.ndarray:
     if mask.ndim != 2:
         raise ContourError(f"mask must be 2-D, got shape {mask.shape}")
     method = cv2.CHAIN_APPROX_SIMPLE if simplify else cv2.CHAIN_APPROX_NONE
-    contours, _ = cv2.findContours(_pad(mask, 1), cv2.RETR_EXTERNAL, method, offset=(-1, -1))
+    # cv2.findContours frames the image with one zero pixel itself (cv::findContours calls
+    # copyMakeBorder, OpenCV >= 3.2; checked on 5.1), so pixels on the mask's border are traced
+    # and the mask is passed as it is: a bool mask is viewed as uint8, not copied.  (Padding it
+    # here as well cost a second copy of every box for the same points.)
+    contours, _ = cv2.findContours(_as_uint8(mask), cv2.RETR_EXTERNAL, method)
     if not contours:
         raise ContourError("mask is empty: no contour")
     largest = max(contours, key=cv2.contourArea) if len(contours) > 1 else contours[0]

@@ -15,9 +15,58 @@ outline's start point is the left end of the cut.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 __all__ = ["p_type_descriptors", "resample_curve"]
+
+# Speed (issue 2): with n = 256 the descriptors of a closed outline of ~250 pixels cost 70 us,
+# most of it numpy's per-call overhead (np.diff twice, np.vstack, the whole spectrum divided by
+# n, the order indices rebuilt each call) rather than arithmetic.  The functions below make the
+# same floating-point operations on the same values in the same order, so the descriptors are
+# bit-identical (checked on every gated domain and silhouette of the real data), with fewer and
+# cheaper calls: 39 us on that outline.  With the paper's delta = 0.1 px (n ~ 10 x the outline
+# length) np.fft.fft dominates, unchanged: n = 10441 = 53 x 197 takes 1.0 ms (Bluestein), n = 4611
+# = 3 x 29 x 53 0.08 ms.
+
+
+@lru_cache(maxsize=16)
+def _orders(order: int) -> np.ndarray:
+    """``k = -N..-1, 1..N`` (int64, read-only): the orders kept as features."""
+    k = np.concatenate([np.arange(-order, 0), np.arange(1, order + 1)])
+    k.setflags(write=False)
+    return k
+
+
+def _resample_xy(
+    points: np.ndarray, *, closed: bool, step: float, n_segments: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` and ``y`` of ``resample_curve`` as two ``(n + 1,)`` arrays."""
+    given = np.asarray(points)
+    curve = given.astype(np.float64, copy=False)
+    if curve.ndim != 2 or curve.shape[1] != 2:
+        raise ValueError(f"curve must have shape (K, 2) of [x, y], got {curve.shape}")
+    if given.dtype.kind not in "iub" and not np.isfinite(curve).all():  # integer pixels are finite
+        raise ValueError("curve has NaN or infinite coordinates")
+    if closed:
+        curve = np.concatenate((curve, curve[:1]))
+    d = curve[1:] - curve[:-1]  # np.diff
+    seg = np.hypot(d[:, 0], d[:, 1])
+    moved = seg > 0
+    if not moved.all():  # repeated points: drop the zero-length segments
+        curve, seg = np.concatenate((curve[:1], curve[1:][moved])), seg[moved]
+    length = float(seg.sum())
+    if len(seg) < 2 or length <= 0:
+        raise ValueError(
+            f"curve of {len(points)} points has fewer than 3 distinct points: no shape to describe"
+        )
+    n = n_segments if n_segments > 0 else max(round(length / step), 1)
+    arc = np.empty(len(seg) + 1)
+    arc[0] = 0.0
+    np.cumsum(seg, out=arc[1:])
+    s = np.linspace(0.0, length, n + 1)
+    return np.interp(s, arc, curve[:, 0]), np.interp(s, arc, curve[:, 1])
 
 
 def resample_curve(points: np.ndarray, *, closed: bool, step: float = 0.1, n_segments: int = 0) -> np.ndarray:
@@ -26,24 +75,7 @@ def resample_curve(points: np.ndarray, *, closed: bool, step: float = 0.1, n_seg
     ``n = round(length / step)`` unless ``n_segments`` > 0 is given.  For a closed curve the
     last point equals the first.
     """
-    curve = np.asarray(points, dtype=np.float64)
-    if curve.ndim != 2 or curve.shape[1] != 2:
-        raise ValueError(f"curve must have shape (K, 2) of [x, y], got {curve.shape}")
-    if not np.isfinite(curve).all():
-        raise ValueError("curve has NaN or infinite coordinates")
-    if closed:
-        curve = np.vstack([curve, curve[:1]])
-    seg = np.hypot(*np.diff(curve, axis=0).T)
-    curve, seg = np.vstack([curve[:1], curve[1:][seg > 0]]), seg[seg > 0]
-    length = float(seg.sum())
-    if len(seg) < 2 or length <= 0:
-        raise ValueError(
-            f"curve of {len(points)} points has fewer than 3 distinct points: no shape to describe"
-        )
-    n = n_segments if n_segments > 0 else max(round(length / step), 1)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
-    s = np.linspace(0.0, length, n + 1)
-    return np.stack([np.interp(s, arc, curve[:, 0]), np.interp(s, arc, curve[:, 1])], axis=1)
+    return np.stack(_resample_xy(points, closed=closed, step=step, n_segments=n_segments), axis=1)
 
 
 def p_type_descriptors(
@@ -60,17 +92,16 @@ def p_type_descriptors(
     """
     if order < 1:
         raise ValueError(f"order N must be >= 1, got {order}")
-    resampled = resample_curve(points, closed=closed, step=step, n_segments=n_segments)
-    z = resampled[:, 0] + 1j * resampled[:, 1]  # eq 1
-    n = len(z) - 1
+    x, y = _resample_xy(points, closed=closed, step=step, n_segments=n_segments)
+    n = len(x) - 1
     if n <= 2 * order:
         # Fewer segments than coefficients: resample finer so every c(k) is defined.
-        resampled = resample_curve(points, closed=closed, n_segments=2 * order + 1)
-        z = resampled[:, 0] + 1j * resampled[:, 1]
-        n = len(z) - 1
-    delta = float(np.sum(np.abs(np.diff(z)))) / n
-    w = np.diff(z) / delta  # eq 2
-    spectrum = np.fft.fft(w) / n  # eq 3 for k = 0 .. n-1; k < 0 wraps to n + k
-    k = np.concatenate([np.arange(-order, 0), np.arange(1, order + 1)])
-    c = spectrum[k % n]
+        x, y = _resample_xy(points, closed=closed, step=step, n_segments=2 * order + 1)
+        n = len(x) - 1
+    z = x + 1j * y  # eq 1
+    dz = z[1:] - z[:-1]
+    delta = float(np.sum(np.abs(dz))) / n
+    w = dz / delta  # eq 2
+    # eq 3 for k = 0 .. n-1 (k < 0 wraps to n + k); only the 2N kept orders are divided by n.
+    c = np.fft.fft(w)[_orders(order) % n] / n
     return np.concatenate([c.real, c.imag])
