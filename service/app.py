@@ -208,6 +208,8 @@ def run(settings: Settings) -> int:
         lifespan="on",
         timeout_graceful_shutdown=5,
         server_header=False,
+        http="httptools",  # dependencies of the project: measured faster than h11 (pyproject.toml)
+        loop="auto",  # uvloop where installed (not on Windows), else asyncio
     )
     server = uvicorn.Server(config)
     try:

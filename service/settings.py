@@ -62,17 +62,16 @@ class Settings(BaseSettings):
         30.0, gt=0, le=600, description="longest wait for a request body (a stalled client holds a place)"
     )
     workers: int = Field(2, ge=1, le=64, description="detection threads")
-    # detect_processes, measured (bench/bench_zenoh.py and bench/bench_http.py --processes N, 2 vCPUs,
-    # office1 640x480, 2 threads; two runs each, the machine is noisy):
-    #   N  Zenoh p50 / p99 at 30 fps   4 robots   HTTP raw p50   tree RSS (PSS) after the Zenoh run
-    #   0  36.2 / 75.9, 33.9 / 74.9 ms  44, 48/s   21.3-26.5 ms   189-190 MB (136)
-    #   1  45.6 / 96.1, 23.2 / 59.3 ms  30, 45/s   29.5 ms        309-311 MB (216)
-    #   2  25.0 / 76.4, 24.8 / 67.4 ms  78, 63/s   22.8-25.9 ms   435 MB (294)
-    # (the first N=1 and N=2 figures predate handing out the most recently used worker first.)
-    # Two processes give 1.3-1.8x the frames/s and a lower p50, but each worker holds its own
-    # interpreter, OpenCV and colour table (~110 MB RSS), so the tree breaks the RSS <= 250 MB
-    # target, the one target the threads meet, while still missing 120/s and 8 ms.  Default: 0;
-    # use --processes 2 where memory allows.
+    # detect_processes, measured (bench/bench_zenoh.py --seconds 30 --throughput-seconds 15
+    # [--processes 2], 2 vCPUs otherwise idle, office1 640x480 with colour, 2 threads):
+    #   N  Zenoh p50 / p99 at 30 fps   4 robots closed loop   tree RSS (PSS) at the end
+    #   0  19.1 / 38.8 ms               64 results/s           194 MB (141)
+    #   2  17.4 / 36.9 ms               98 results/s           436 MB (295)
+    # (bench/bench_http.py raw wire p50: 16.7 ms with N = 0, 19.0 ms with N = 2: one request at a
+    # time gains nothing and pays the pipe.)  Two processes give 1.5x the frames/s, but each
+    # worker holds its own interpreter, OpenCV and colour table (~105 MB RSS), so the tree breaks
+    # the RSS <= 250 MB target, the one target the threads meet, while still missing 120/s and
+    # 8 ms.  Default: 0; use --processes 2 where memory allows and throughput matters.
     detect_processes: int = Field(
         DEFAULT_DETECT_PROCESSES,
         ge=0,
