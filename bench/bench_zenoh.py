@@ -84,6 +84,8 @@ def serve(endpoint: str, workers: int, null: bool, processes: int = 0) -> None:
         mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, workers=workers, query_workers=1
     )
     pool = None if null or processes < 1 else DetectionProcesses(processes).start()  # before the session
+    if pool is not None:
+        pool.targets_changed(detector)  # the workers detect with exactly this detector's targets
     try:
         with ZenohFront(detector, options, processes=pool) as front:
             print("ready", flush=True)

@@ -7,7 +7,8 @@ connection dropped before an answer) and a ``503`` (busy or not ready) are retri
 jitter) or, for a 503, the server's ``Retry-After`` (capped likewise).  Detection has no side
 effect, so resending is safe; enrolment trains the same profile from the same examples (the
 training is seeded), so a resent enrolment whose first answer was lost only reports
-``replaced``.  A read time-out is not retried (the service is working on it): it raises
+``replaced``; a resent delete that finds the target gone counts as deleted (its first attempt
+did it).  A read time-out is not retried (the service is working on it): it raises
 :class:`~client.errors.DetectTimeout`.  4xx answers are never retried: they raise
 :class:`~client.errors.RequestRejected` carrying the server's ``code`` and ``message``.
 
@@ -101,13 +102,16 @@ class HttpClient:
         self._seq = itertools.count(1)
         # absolute, parsed once: a relative "/v1/detect" is re-parsed and merged with base_url on
         # every request (~30-100 us, a tenth of the client-side budget of a frame)
-        self._detect_url = httpx.URL(f"{self.base_url}/v1/detect")
-        self._client = httpx.Client(
-            base_url=self.base_url,
-            timeout=httpx.Timeout(timeout, connect=connect_timeout),
-            transport=transport,
-            headers=headers,
-        )
+        try:
+            self._detect_url = httpx.URL(f"{self.base_url}/v1/detect")
+            self._client = httpx.Client(
+                base_url=self.base_url,
+                timeout=httpx.Timeout(timeout, connect=connect_timeout),
+                transport=transport,
+                headers=headers,
+            )
+        except httpx.InvalidURL as exc:
+            raise ValueError(f"{base_url!r} is not a service URL like http://HOST:PORT ({exc})") from None
 
     def __enter__(self) -> HttpClient:
         return self
@@ -184,9 +188,16 @@ class HttpClient:
         return result
 
     def _request(
-        self, method: str, url: httpx.URL, *, frame_id: str | None = None, **kwargs: Any
+        self,
+        method: str,
+        url: httpx.URL,
+        *,
+        frame_id: str | None = None,
+        gone_ok: bool = False,
+        **kwargs: Any,
     ) -> httpx.Response:
-        """One request with the retries of the module docstring: its 2xx answer, or the error."""
+        """One request with the retries of the module docstring: its 2xx answer, or the error.
+        ``gone_ok``: a 404 to a resent request is its answer (an earlier attempt deleted it)."""
         attempt = 0
         while True:
             try:
@@ -205,7 +216,9 @@ class HttpClient:
             except httpx.HTTPError as exc:
                 raise ConnectionFailed(f"{self.base_url}: {type(exc).__name__}: {exc}") from None
             else:
-                if 200 <= response.status_code < 300:
+                if 200 <= response.status_code < 300 or (
+                    gone_ok and attempt > 0 and response.status_code == 404
+                ):
                     return response
                 error = self._error(response, frame_id)
                 if not isinstance(error, ServiceBusy) or attempt >= self.retries:
@@ -354,7 +367,7 @@ class HttpClient:
         Raises :class:`~client.errors.RequestRejected` ``not_found`` when there is no such
         target, ``conflict`` for a fixed one.
         """
-        self._request("DELETE", self._target_url(name))
+        self._request("DELETE", self._target_url(name), gone_ok=True)
 
     def _enrolment_form(
         self, examples: list[EnrolExample], threshold: float | None

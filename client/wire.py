@@ -66,6 +66,7 @@ __all__ = [
     "encode_frame",
     "encode_result",
     "error_payload",
+    "frame_bytes_bound",
     "is_error",
 ]
 
@@ -77,6 +78,13 @@ DEFAULT_MAX_BYTES = 16 * 1024 * 1024
 
 _FIXED = struct.Struct("<4sHHIIBBBB4d4ddH")
 assert _FIXED.size == 94
+
+
+def frame_bytes_bound(max_pixels: int) -> int:
+    """The size of the largest wire frame of at most ``max_pixels`` pixels: header with the
+    longest frame id and its padding, 16-bit depth and 8-bit RGB colour."""
+    return _padded(_FIXED.size + MAX_FRAME_ID_BYTES) + 5 * int(max_pixels)
+
 
 _DEPTH_UINT16 = 1
 _COLOR_NONE, _COLOR_RGB8 = 0, 1

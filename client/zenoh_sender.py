@@ -50,8 +50,6 @@ from .results import DetectionResult, EnrolmentResult, parse_enrolment, parse_re
 __all__ = ["ZenohSender", "zenoh_config"]
 
 _WILDCARDS = frozenset("*$?#/")
-# Enrolment's error codes, refusals of the request as sent (HTTP answers them 4xx, which
-# ``service_error`` classifies by status; Zenoh replies carry no status).
 
 
 def zenoh_config(

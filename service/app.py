@@ -106,7 +106,6 @@ def _start_processes(settings: Settings) -> Any:
         settings.detect_processes,
         settings.models_dir,
         settings.mode,
-        settings.target,
         max_frame_bytes=settings.max_body_bytes,
         max_frame_pixels=settings.max_frame_pixels,
     ).start()
@@ -141,6 +140,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     state.detector = detector
     if settings.detect_processes > 0:  # spawned before the Zenoh session is opened (never fork after)
         state.processes = await asyncio.to_thread(_start_processes, settings)
+        state.processes.targets_changed(detector)  # the workers take exactly the parent's targets
         state.targets.add_listener(state.processes.targets_changed)
     state.pool = DetectionPool(settings.workers, settings.max_inflight)
     log.info(

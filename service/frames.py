@@ -12,7 +12,7 @@ import struct
 
 import numpy as np
 
-from client.wire import WireError, WireFrame, WireTooLarge, decode_frame, encode_frame
+from client.wire import MAX_FRAME_ID_BYTES, WireError, WireFrame, WireTooLarge, decode_frame, encode_frame
 from service.core.frame import FloorPlane, Frame, FrameError, Intrinsics, parse_floats
 
 __all__ = ["FrameTooLarge", "frame_from_upload", "frame_from_wire", "frame_to_wire", "wire_to_frame"]
@@ -128,6 +128,11 @@ def frame_from_upload(
     """
     if intrinsics is None or not str(intrinsics).strip():
         raise FrameError("intrinsics: required, as 'fx,fy,cx,cy' in pixels (for example '525,525,320,240')")
+    if frame_id is not None and len(frame_id.encode("utf-8", "surrogatepass")) > MAX_FRAME_ID_BYTES:
+        raise FrameError(
+            f"frame_id: at most {MAX_FRAME_ID_BYTES} bytes of UTF-8 (as in the wire format), "
+            f"got {len(frame_id.encode('utf-8', 'surrogatepass'))}"
+        )
     camera = Intrinsics.parse(intrinsics)
     height = _optional_float(sensor_height, "sensor_height (metres)")
     pitch_deg = _optional_float(pitch, "pitch (degrees)")

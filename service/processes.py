@@ -6,8 +6,9 @@ Why processes
 640x480 frame): two detection threads give no more frames per second than one.  With
 ``detect_processes = N > 0`` the service starts N worker processes (the ``spawn`` start
 method: a fresh interpreter, never a fork of a process that has a Zenoh session open) in the
-lifespan, *before* the Zenoh session is opened; each loads its own :class:`Detector` from the
-model directory (``load_detector``, as the parent does).  The detection threads of HTTP and
+lifespan, *before* the Zenoh session is opened; each loads its own :class:`Detector` with the
+shape model of the mode from the model directory and takes its targets from the parent (see
+Targets).  The detection threads of HTTP and
 Zenoh stay as they are; each takes an idle worker, sends it the task and waits for the answer
 (waiting on a pipe releases the GIL), so at most one task is in flight per process and the
 existing bounds (threads, ``max_inflight``, latest-frame-wins slots, the query backlog) still
@@ -28,7 +29,8 @@ Bad frames raise :class:`~service.frames.FrameTooLarge` or :class:`~service.core
 The protocol (no pickle)
 ------------------------
 Over a ``multiprocessing`` pipe, as raw byte messages: a task is a small JSON header
-(``version``, ``keep``, ``overlay``) then the frame's wire bytes (``client.wire``); the reply
+(``keep``, ``overlay``, ``max_bytes``, and ``targets`` when the worker is behind) then the
+frame's wire bytes (``client.wire``); the reply
 is a JSON header (status, timings, decode time, frame id, and for the recent-frames cache each
 gated domain's human membership, decision, pixel count and -- for human domains of a frame
 with colour -- its 13-bin fuzzy colour histogram) then the encoded result and the optional
@@ -43,11 +45,14 @@ cache keeps no crops.
 Targets
 -------
 :meth:`DetectionProcesses.targets_changed` is a :class:`~service.targets.TargetRegistry`
-listener: the registry writes (or removes) the profile file atomically and only then calls
-it, and it bumps the target-set version.  Every task carries the version current when it was
-sent; a worker whose version is older first reloads ``<models>/targets/*.json`` from disk (the
-fixed targets -- ``--target``, ``target-default.json`` -- stay), so the next frame after an
-enrolment carries the new target and no detection sees a half-written one.
+listener (the lifespan also calls it once at start): it takes the new detector's target set,
+in its order, as model JSON (exact centres, no provenance) and bumps the target-set version.
+The parent knows which version each worker holds; a task for a worker that is behind carries
+the whole set (a few hundred bytes a target) and the worker swaps its detector's targets before
+detecting.  So the next frame after an enrolment carries the new target, a worker never reads
+the profile files (an unreadable file in ``targets/`` cannot stop it), and both paths give the
+same targets in the same order.  A restarted worker starts behind and is brought up to date
+by its first task.
 
 Failures
 --------
@@ -151,13 +156,13 @@ def run_detection(
     """
     if processes is not None:
         if isinstance(source, bytes | bytearray | memoryview):
-            data, decode_ms = bytes(source), 0.0
-        else:
+            data, decode_ms, limit = bytes(source), 0.0, max_bytes
+        else:  # an upload, checked as decoded images: its wire copy is internal, bounded by pixels
             start = time.perf_counter()
             frame = source()
             decode_ms = (time.perf_counter() - start) * 1000.0
-            data = _frame_wire(frame)
-        outcome, cached = processes.detect(data, keep=recent is not None, overlay=overlay)
+            data, limit = _frame_wire(frame), wire.frame_bytes_bound(max_pixels)
+        outcome, cached = processes.detect(data, keep=recent is not None, overlay=overlay, max_bytes=limit)
         if cached is not None and recent is not None:
             recent.put(_cached_entry(robot, cached))
         if decode_ms:
@@ -192,7 +197,18 @@ def run_detection(
 def _frame_wire(frame: Frame) -> bytes:
     from service.frames import frame_to_wire
 
-    return frame_to_wire(frame)
+    try:
+        return frame_to_wire(frame)
+    except wire.WireError as exc:  # a value the wire format cannot carry (checked on upload too)
+        raise FrameError(str(exc)) from None
+
+
+def _model_json(model: Any) -> dict[str, Any]:
+    """A target model for the pipe: its file's JSON with exact centres and no provenance."""
+    data = dict(model.to_json())
+    data["centres"] = model.centres.tolist()  # floats' repr round-trips exactly (the file rounds)
+    data["provenance"] = {}
+    return data
 
 
 def _outcome(detection: Any, frame: Frame, decode_ms: float, overlay: bool) -> Outcome:
@@ -238,45 +254,39 @@ def _cached_entry(robot: str, cached: Mapping[str, Any]) -> CachedFrame:
 # --------------------------------------------------------------------------------------------
 
 
-def _load(models_dir: str | None, mode: str, target: str | None) -> Any:
-    from service.core.loading import load_detector
+def _load(models_dir: str | None, mode: str) -> Any:
+    """The shape model of ``mode`` and no target (the targets come from the parent, exactly)."""
+    from service.core.detector import Detector
+    from service.core.loading import config_for_mode, default_models_dir, shape_model_path
+    from service.core.models import SHAPE_FORMAT, load_model
 
-    detector = load_detector(models_dir, mode=mode, target=target)  # type: ignore[arg-type]
+    folder = Path(models_dir) if models_dir else default_models_dir()
+    shape = load_model(shape_model_path(folder, mode), expected_format=SHAPE_FORMAT)  # type: ignore[arg-type]
+    detector = Detector(shape, config=config_for_mode(mode))  # type: ignore[arg-type]
     detector.colour_lut  # noqa: B018  build the colour table now, not at the first frame
     return detector
 
 
 class _WorkerState:
-    """What a worker process holds: its detector and the target-set version it reflects."""
+    """What a worker process holds: its detector (its target set is the parent's, as sent)."""
 
-    def __init__(self, models_dir: str | None, mode: str, target: str | None) -> None:
-        from service.core.loading import default_models_dir, targets_dir
+    def __init__(self, models_dir: str | None, mode: str) -> None:
+        self.detector = _load(models_dir, mode)
 
-        self.detector = _load(models_dir, mode, target)
-        self.models_dir = Path(models_dir) if models_dir else default_models_dir()
-        folder = targets_dir(self.models_dir)
-        self.fixed = {n: m for n, m in self.detector.targets.items() if not (folder / f"{n}.json").is_file()}
-        self.version = 0
+    def set_targets(self, target_set: list[Any]) -> None:
+        """Take the parent's target set ``[[name, model JSON], ...]`` (in the parent's order)."""
+        from service.core.models import ClassifierModel
 
-    def reload(self, version: int) -> None:
-        """Reload the target profiles from disk (kept targets keep their place, new ones go last,
-        as :meth:`Detector.with_targets` after an enrolment)."""
-        from service.core.loading import load_target_profiles
+        models = {
+            str(name): ClassifierModel.from_json(data, source=f"target {name!r}") for name, data in target_set
+        }
+        self.detector = self.detector.with_targets(models)
 
-        profiles = load_target_profiles(self.models_dir)
-        fresh = {**self.fixed, **profiles}
-        ordered = {n: fresh[n] for n in self.detector.targets if n in fresh}
-        ordered.update({n: m for n, m in fresh.items() if n not in ordered})
-        self.detector = self.detector.with_targets(ordered)
-        self.version = version
-
-    def run(
-        self, header: Mapping[str, Any], data: bytes, limits: tuple[int, int]
-    ) -> tuple[dict[str, Any], bytes]:
-        if int(header["version"]) > self.version:
-            self.reload(int(header["version"]))
+    def run(self, header: Mapping[str, Any], data: bytes, max_pixels: int) -> tuple[dict[str, Any], bytes]:
+        if header.get("targets") is not None:
+            self.set_targets(header["targets"])
         start = time.perf_counter()
-        frame = decode_wire(data, max_bytes=limits[0], max_pixels=limits[1])
+        frame = decode_wire(data, max_bytes=int(header["max_bytes"]), max_pixels=max_pixels)
         decode_ms = (time.perf_counter() - start) * 1000.0
         detector = self.detector
         keep = bool(header["keep"]) and bool(frame.frame_id)
@@ -327,13 +337,11 @@ class _WorkerState:
         return {"frame_id": frame.frame_id, "has_colour": colour is not None, "domains": domains}
 
 
-def _worker_main(
-    conn: Connection, models_dir: str | None, mode: str, target: str | None, limits: tuple[int, int]
-) -> None:
+def _worker_main(conn: Connection, models_dir: str | None, mode: str, max_pixels: int) -> None:
     """A worker process: load, say ready, then answer tasks until the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us; a Ctrl-C reaches us too
     try:
-        state = _WorkerState(models_dir, mode, target)
+        state = _WorkerState(models_dir, mode)
     except BaseException as exc:
         conn.send_bytes(json.dumps({"status": "failed", "message": f"{type(exc).__name__}: {exc}"}).encode())
         return
@@ -348,7 +356,7 @@ def _worker_main(
             return
         body = b""
         try:
-            reply, body = state.run(json.loads(head), data, limits)
+            reply, body = state.run(json.loads(head), data, max_pixels)
         except FrameTooLarge as exc:
             reply = {"status": "too_large", "message": str(exc), "frame_id": getattr(exc, "frame_id", None)}
         except FrameError as exc:
@@ -375,6 +383,7 @@ class _Worker:
         self.index = index
         self.process = process
         self.conn = conn
+        self.version = -1  # the target-set version it holds (-1: none, it starts without targets)
 
     @property
     def pid(self) -> int | None:
@@ -393,7 +402,6 @@ class DetectionProcesses:
         n: int,
         models_dir: str | Path | None = None,
         mode: str = "default",
-        target: str | Path | None = None,
         *,
         max_frame_bytes: int = wire.DEFAULT_MAX_BYTES,
         max_frame_pixels: int = wire.DEFAULT_MAX_PIXELS,
@@ -406,9 +414,10 @@ class DetectionProcesses:
         self._args = (
             None if models_dir is None else str(models_dir),
             mode,
-            None if target is None else str(target),
-            (int(max_frame_bytes), int(max_frame_pixels)),
+            int(max_frame_pixels),
         )
+        self.max_frame_bytes = int(max_frame_bytes)
+        self.max_frame_pixels = int(max_frame_pixels)
         self.task_timeout_s = task_timeout_s
         self.start_timeout_s = start_timeout_s
         self._ctx = multiprocessing.get_context("spawn")
@@ -417,6 +426,8 @@ class DetectionProcesses:
         self._lock = threading.Lock()
         self._closing = threading.Event()
         self.version = 0
+        self._target_set: list[list[Any]] | None = None  # [[name, model JSON], ...] of ``version``
+        self._starting: set[_Worker] = set()  # successors still loading (close() kills them)
         self.restarts = 0
 
     # -- life cycle --------------------------------------------------------------------------
@@ -498,16 +509,26 @@ class DetectionProcesses:
     def _restart(self, index: int) -> None:
         delay = 0.5
         while not self._closing.is_set():
-            worker = self._spawn(index)
+            worker = None
             try:
+                worker = self._spawn(index)
+                with self._lock:
+                    if self._closing.is_set():
+                        self._kill(worker)
+                        return
+                    self._starting.add(worker)
                 self._await_ready(worker)
             except Exception:
                 log.exception("restarting detection process %s failed; retrying in %.1f s", index, delay)
-                self._kill(worker)
+                if worker is not None:
+                    with self._lock:
+                        self._starting.discard(worker)
+                    self._kill(worker)
                 self._closing.wait(delay)
                 delay = min(delay * 2, 30.0)
                 continue
             with self._lock:
+                self._starting.discard(worker)
                 if self._closing.is_set():
                     self._kill(worker)
                     return
@@ -525,6 +546,9 @@ class DetectionProcesses:
         with self._lock:
             workers = list(self._workers.values())
             self._workers.clear()
+            starting, self._starting = self._starting, set()
+        for worker in starting:  # a successor still loading: nothing to say goodbye to
+            self._kill(worker)
         idle: set[int] = set()
         while True:
             try:
@@ -554,32 +578,40 @@ class DetectionProcesses:
 
     # -- targets -----------------------------------------------------------------------------
 
-    def targets_changed(self, detector: object = None) -> None:
-        """A :class:`~service.targets.TargetRegistry` listener: the profile files changed."""
+    def targets_changed(self, detector: Any) -> None:
+        """A :class:`~service.targets.TargetRegistry` listener (also called once at start): from
+        now on every worker detects with exactly ``detector``'s targets, in its order."""
+        target_set = [[name, _model_json(model)] for name, model in detector.targets.items()]
         with self._lock:
             self.version += 1
+            self._target_set = target_set
 
     # -- tasks -------------------------------------------------------------------------------
 
     def detect(
-        self, data: bytes, *, keep: bool = False, overlay: bool = False
+        self, data: bytes, *, keep: bool = False, overlay: bool = False, max_bytes: int | None = None
     ) -> tuple[Outcome, dict[str, Any] | None]:
         """Detect the wire frame ``data`` in a worker: the outcome and, when ``keep`` and the
-        frame has a frame id, what the recent-frames cache keeps of it."""
-        if self._closing.is_set():
-            raise WorkerFailed("the detection processes are shutting down")
+        frame has a frame id, what the recent-frames cache keeps of it.  ``max_bytes`` is the
+        frame's byte limit (default ``max_frame_bytes``)."""
+        worker = self._take_idle()
+        with self._lock:
+            version, target_set = self.version, self._target_set
+        task = {
+            "keep": keep,
+            "overlay": overlay,
+            "max_bytes": self.max_frame_bytes if max_bytes is None else int(max_bytes),
+            "targets": target_set if worker.version != version else None,
+        }
         try:
-            worker = self._idle.get(timeout=self.task_timeout_s)
-        except queue.Empty:
-            raise WorkerFailed(f"no detection process became free within {self.task_timeout_s} s") from None
-        header = json.dumps({"version": self.version, "keep": keep, "overlay": overlay}).encode()
-        try:
-            reply, body = self._exchange(worker, header, data)
+            reply, body = self._exchange(worker, json.dumps(task).encode(), data)
         except WorkerFailed:
             raise
         except BaseException:
             self._replace(worker, "failed mid-task")
             raise
+        if target_set is not None and reply["status"] != "internal":  # the targets were taken
+            worker.version = version
         self._idle.put(worker)
         status = reply["status"]
         if status == "ok":
@@ -598,6 +630,24 @@ class DetectionProcesses:
                 exc.frame_id = reply["frame_id"]  # type: ignore[attr-defined]
             raise exc
         raise WorkerFailed(f"detection process error: {reply.get('message')}")
+
+    def _take_idle(self) -> _Worker:
+        """An idle worker, waiting up to ``task_timeout_s``; :class:`WorkerFailed` at once when
+        :meth:`close` is called meanwhile."""
+        deadline = time.monotonic() + self.task_timeout_s
+        while not self._closing.is_set():
+            try:
+                worker = self._idle.get(timeout=min(0.1, max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                if time.monotonic() >= deadline:
+                    raise WorkerFailed(
+                        f"no detection process became free within {self.task_timeout_s} s"
+                    ) from None
+                continue
+            if not self._closing.is_set():
+                return worker
+            self._idle.put(worker)  # for close() to stop
+        raise WorkerFailed("the detection processes are shutting down")
 
     def _exchange(self, worker: _Worker, header: bytes, data: bytes) -> tuple[dict[str, Any], bytes]:
         conn = worker.conn

@@ -796,7 +796,9 @@ def enrol_by_reference(
 
 
 def decode_mask(data: bytes, name: str = "mask") -> np.ndarray:
-    """A mask image (PNG or TIFF, 8 or 16 bit, grey or colour) -> bool H x W, True where nonzero."""
+    """A mask image (PNG or TIFF, 8 or 16 bit, grey or colour) -> bool H x W, True where nonzero
+    (colour: where any of R, G, B is; an alpha channel is ignored, as the client's reader drops it,
+    so an opaque RGBA mask is not the whole image)."""
     import cv2
 
     from service.core.frame import FrameError
@@ -809,8 +811,8 @@ def decode_mask(data: bytes, name: str = "mask") -> np.ndarray:
             raise FrameError(f"{name}: not a decodable image ({exc})") from None
     if image is None:
         raise FrameError(f"{name}: not a decodable image; expected a PNG (nonzero pixels mark the person)")
-    if image.ndim == 3:
-        return np.asarray(image.any(axis=2))
+    if image.ndim == 3:  # colour: any of B, G, R nonzero; alpha is not part of the drawing
+        return np.asarray(image[:, :, :3].any(axis=2))
     return np.asarray(image != 0)
 
 

@@ -362,6 +362,29 @@ def test_http_enrolment_retries_503_but_never_4xx(paint: Paint, person_mask: np.
         assert len(seen) == 4
 
 
+def test_http_a_resent_delete_that_finds_the_target_gone_counts_as_deleted() -> None:
+    calls: list[str] = []
+    gone = {"error": {"code": "not_found", "message": "no target 'navy'"}, "frame_id": None}
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        calls.append(request.method)
+        if len(calls) == 1:  # the service deleted it, but the answer never arrived
+            raise httpx.RemoteProtocolError("Server disconnected without sending a response.")
+        return httpx.Response(404, json=gone)
+
+    with HttpClient("http://svc", transport=httpx.MockTransport(handler), retries=2, backoff=0.001) as client:
+        client.delete_target("navy")
+        assert calls == ["DELETE", "DELETE"]
+        calls[:] = ["(first attempt done)"]  # a 404 to the first attempt is still an error
+        with pytest.raises(RequestRejected, match="not_found"):
+            client.delete_target("navy")
+
+
+def test_http_client_refuses_a_malformed_url_with_a_value_error() -> None:
+    with pytest.raises(ValueError, match="not a service URL"):
+        HttpClient("http://host:notaport")
+
+
 # --------------------------------------------------------------------------------------------
 # Zenoh
 # --------------------------------------------------------------------------------------------

@@ -219,6 +219,63 @@ def test_http_results_equal_the_threaded_path(state: Any, http: httpx.Client, of
     assert r.status_code == 400 and "no reading" in r.json()["error"]["message"], r.text
 
 
+def test_uploads_are_limited_as_uploads_not_by_their_internal_wire_copy(
+    state: Any, http: httpx.Client, office: Frame
+) -> None:
+    # The 1.54 MB wire copy of an upload goes to the worker whatever the body limit (here 1 MB,
+    # which the 0.6 MB of PNGs respect); only the pixel limit bounds it.
+    files = {
+        "depth": (FIXTURES / "office1_depth_mm.png").read_bytes(),
+        "color": (FIXTURES / "office1_rgb.png").read_bytes(),
+    }
+    build = functools.partial(frame_from_upload, **files, intrinsics="525,525,320,240", max_pixels=1 << 24)
+    kwargs: dict[str, Any] = {
+        "detector": state.detector,
+        "recent": None,
+        "max_bytes": 1 << 20,
+        "max_pixels": 1 << 24,
+    }
+    in_worker = run_detection(build, "reference", processes=state.processes, **kwargs)
+    assert without_timings(json.loads(in_worker.result)) == without_timings(
+        json.loads(run_detection(build, "reference", processes=None, **kwargs).result)
+    )
+    # ... while a raw wire body keeps its byte limit in both paths
+    with pytest.raises(FrameError, match="limit"):
+        run_detection(frame_to_wire(office), "reference", processes=state.processes, **kwargs)
+    # a frame id the wire format cannot carry is a bad frame, not an internal error
+    long_id = {"intrinsics": "525,525,320,240", "frame_id": "x" * 1100}
+    r = http.post("/v1/detect", files=files, data=long_id)
+    assert r.status_code == 400 and r.json()["error"]["code"] == "bad_frame", r.text
+    assert "1024 bytes" in r.json()["error"]["message"]
+
+
+def test_closing_answers_the_callers_waiting_for_a_worker(office: Frame) -> None:
+    from service.processes import DetectionProcesses, WorkerFailed
+
+    pool = DetectionProcesses(1, REPO / "models", task_timeout_s=20.0).start()
+    data = frame_to_wire(office)
+    answered: list[float] = []
+
+    def caller() -> None:
+        try:
+            pool.detect(data)
+        except WorkerFailed:
+            pass
+        answered.append(time.monotonic())
+
+    callers = [threading.Thread(target=caller) for _ in range(4)]
+    for thread in callers:
+        thread.start()
+    time.sleep(0.05)  # one detecting, three waiting for the one worker
+    closed = time.monotonic()
+    pool.close()
+    for thread in callers:
+        thread.join(30)
+    assert len(answered) == 4
+    # they are told at once, not after the 20 s they would otherwise wait for a free worker
+    assert max(answered) - closed < 10.0, [round(t - closed, 2) for t in answered]
+
+
 def test_zenoh_frames_and_queries_equal_the_threaded_path(
     state: Any, session: Any, office: Frame, person: Frame
 ) -> None:
@@ -292,9 +349,12 @@ def paint(data_root: Path) -> Any:
 
 @pytest.mark.shared_data
 def test_enrolment_while_detecting_the_next_frame_carries_the_target(
-    state: Any, http: httpx.Client, session: Any, paint: Any
+    state: Any, http: httpx.Client, session: Any, paint: Any, models_dir: Path
 ) -> None:
     version = state.processes.version
+    # an operator's stray file among the profiles: the workers never read the profile files
+    (models_dir / "targets").mkdir(exist_ok=True)
+    (models_dir / "targets" / "navy-copy.json").write_text("{ not a profile")
     r = http.post("/v1/detect", content=frame_to_wire(paint(TARGET, 0, "t0")), headers=OCTET)
     assert r.status_code == 200 and r.json()["domains"][0]["is_human"], r.text
     stop = threading.Event()

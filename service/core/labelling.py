@@ -100,6 +100,8 @@ class Runs:
         key = np.uint16 if len(domains) < np.iinfo(np.uint16).max else np.intp
         position = np.full(self.n_domains, np.iinfo(key).max, dtype=key)
         position[domains] = np.arange(len(domains))
+        if not np.array_equal(position[domains], np.arange(len(domains))):
+            raise ValueError("Runs.subset: the domains must be distinct")
         kept = np.flatnonzero(position[self.domain] != np.iinfo(key).max)
         runs = kept[np.argsort(position[self.domain[kept]], kind="stable")]
         new_domain = position[self.domain[runs]].astype(np.intp)
