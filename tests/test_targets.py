@@ -750,3 +750,16 @@ def test_cli_enrol(
     ]:
         assert cli.main(argv) == 2
         assert words in capsys.readouterr().err
+
+
+def test_a_colour_mask_is_its_drawing_not_its_alpha_channel() -> None:
+    from service.targets import decode_mask
+
+    drawing = np.zeros((6, 8), dtype=np.uint8)
+    drawing[1:4, 2:5] = 255
+    opaque = np.dstack([drawing, drawing, drawing, np.full_like(drawing, 255)])  # BGRA, opaque
+    ok, png = cv2.imencode(".png", opaque)
+    assert ok
+    np.testing.assert_array_equal(decode_mask(png.tobytes()), drawing > 0)
+    ok, grey = cv2.imencode(".png", drawing)
+    np.testing.assert_array_equal(decode_mask(grey.tobytes()), drawing > 0)
