@@ -23,7 +23,7 @@ import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -45,6 +45,12 @@ __all__ = [
 ]
 
 Progress = Callable[[str, int, int], None]
+
+
+class Classifier(Protocol):
+    """What cross-validation needs of a fitted model (``ClassifierModel`` is one)."""
+
+    def membership(self, features: np.ndarray) -> np.ndarray: ...
 
 
 def _quiet(stage: str, done: int, total: int) -> None:
@@ -312,9 +318,13 @@ def cross_validate(
     n_folds: int = 5,
     seed: int = 0,
     extra_training: Sequence[Sample] = (),
+    fit: Callable[..., Classifier] | None = None,
 ) -> np.ndarray:
     """Out-of-fold human memberships of ``samples`` (grouped folds); each fold's model also
-    learns from ``extra_training``."""
+    learns from ``extra_training``.  ``fit`` (the signature of ``fit_shape_model``, which is
+    the default) lets ``bench/ablation_shape.py`` measure classifiers the model files cannot
+    hold, under the same folds."""
+    fit = fit or fit_shape_model
     X = np.array([s.features for s in samples])
     y = np.array([s.is_human for s in samples])
     folds = _folds([s.group for s in samples], n_folds, seed)
@@ -325,7 +335,7 @@ def cross_validate(
         test = folds == fold
         if not test.any():
             continue
-        model = fit_shape_model(
+        model = fit(
             np.vstack([X[~test], X_extra]),
             np.concatenate([y[~test], y_extra]),
             config,
