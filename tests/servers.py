@@ -17,7 +17,9 @@ its lifespan start-up and raise with the server's own error when it fails to sta
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -33,10 +35,28 @@ from typing import Any
 import httpx
 import uvicorn
 
-__all__ = ["ServeProcess", "ThreadServer", "free_port"]
+__all__ = ["ServeProcess", "ThreadServer", "copy_models", "free_port", "zenoh_config_file"]
 
 REPO = Path(__file__).resolve().parents[1]
 HOST = "127.0.0.1"
+
+
+def copy_models(folder: Path) -> Path:
+    """A writable copy of the shipped models (``models/*.json``) in ``folder/models``: tests that
+    enrol targets write their profiles there, never into the repository."""
+    models = folder / "models"
+    models.mkdir(parents=True, exist_ok=True)
+    for path in (REPO / "models").glob("*.json"):
+        shutil.copy(path, models / path.name)
+    return models
+
+
+def zenoh_config_file(folder: Path) -> Path:
+    """A zenoh JSON5 configuration with multicast and gossip scouting off (tests connect to
+    explicit loopback endpoints, and must not find other sessions on the machine)."""
+    path = folder / "zenoh.json5"
+    path.write_text(json.dumps({"scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}))
+    return path
 
 
 def free_port(host: str = HOST) -> int:

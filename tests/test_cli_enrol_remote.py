@@ -15,7 +15,6 @@ written as the PNG files an operator would give.
 from __future__ import annotations
 
 import json
-import shutil
 import socket
 import subprocess
 import sys
@@ -25,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from servers import ServeProcess, free_port
+from servers import ServeProcess, copy_models, free_port, zenoh_config_file
 
 from client.capture import CapturedFrame, PcdSource
 from client.http import HttpClient
@@ -61,18 +60,12 @@ def one_error_line(result: subprocess.CompletedProcess[str], command: str, statu
 
 @pytest.fixture(scope="module")
 def zenoh_conf(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("zenoh") / "zenoh.json5"
-    path.write_text(json.dumps({"scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}))
-    return path
+    return zenoh_config_file(tmp_path_factory.mktemp("zenoh"))
 
 
 @pytest.fixture(scope="module")
 def models_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("cli-enrol") / "models"
-    folder.mkdir()
-    for path in (REPO / "models").glob("*.json"):
-        shutil.copy(path, folder / path.name)
-    return folder
+    return copy_models(tmp_path_factory.mktemp("cli-enrol"))
 
 
 @pytest.fixture(scope="module")
@@ -443,10 +436,7 @@ def test_bad_arguments_give_one_line_before_any_request(
 
 
 def test_without_to_enrol_still_writes_the_profile_file(files: dict[str, str], tmp_path: Path) -> None:
-    models = tmp_path / "models"
-    models.mkdir()
-    for path in (REPO / "models").glob("*.json"):
-        shutil.copy(path, models / path.name)
+    models = copy_models(tmp_path)
     local = run("enrol", "navy", *example(files), "--models", str(models))
     assert local.returncode == 0, local.stderr
     assert "target navy enrolled: 1 positive(s)" in local.stdout

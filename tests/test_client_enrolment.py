@@ -15,8 +15,6 @@ paints real PennFudan clothing instead, as ``tests/test_targets.py`` does.
 from __future__ import annotations
 
 import json
-import shutil
-import socket
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -25,7 +23,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from servers import ThreadServer
+from servers import ThreadServer, copy_models, free_port, zenoh_config_file
 
 from client.capture import CapturedFrame, PcdSource
 from client.enrolment import encode_enrolment, enrol_examples, reference_body
@@ -44,12 +42,6 @@ NO_NEGATIVES_GIVEN = {"given": 0, "same_frame_humans": 0, "generic": 152}
 Paint = Callable[..., CapturedFrame]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 # --------------------------------------------------------------------------------------------
 # the service and its clients
 # --------------------------------------------------------------------------------------------
@@ -57,16 +49,12 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def models_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("enrolment") / "models"
-    folder.mkdir()
-    for path in (REPO / "models").glob("*.json"):
-        shutil.copy(path, folder / path.name)
-    return folder
+    return copy_models(tmp_path_factory.mktemp("enrolment"))
 
 
 @pytest.fixture(scope="module")
 def endpoint() -> str:
-    return f"tcp/127.0.0.1:{_free_port()}"
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 @pytest.fixture(scope="module")
@@ -76,10 +64,7 @@ def server(
     from service.app import create_app
     from service.settings import Settings
 
-    config = tmp_path_factory.mktemp("zenoh") / "zenoh.json5"
-    config.write_text(
-        json.dumps({"scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
-    )
+    config = zenoh_config_file(tmp_path_factory.mktemp("zenoh"))
     settings = Settings(
         models_dir=models_dir,
         workers=2,
@@ -457,7 +442,7 @@ def test_zenoh_bad_examples_raise_the_services_errors(
 
 
 def test_zenoh_enrolment_without_a_service_times_out(paint: Paint) -> None:
-    lonely = f"tcp/127.0.0.1:{_free_port()}"
+    lonely = f"tcp/127.0.0.1:{free_port()}"
     with ZenohSender("lonely", listen=[lonely], overrides=NO_SCOUTING) as sender:
         start = time.monotonic()
         with pytest.raises(DetectTimeout):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,7 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from schemathesis import checks
-from servers import ThreadServer
+from servers import ThreadServer, copy_models
 
 from service.app import create_app
 from service.settings import Settings
@@ -23,9 +22,7 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ThreadServer]:
     # a copy of the models: schemathesis POSTs and DELETEs /v1/targets/{name}
-    models = tmp_path_factory.mktemp("models")
-    for path in (REPO / "models").glob("*.json"):
-        shutil.copy(path, models / path.name)
+    models = copy_models(tmp_path_factory.mktemp("openapi"))
     app = create_app(
         Settings(
             zenoh_enabled=False, models_dir=models, max_body_bytes=2 * 1024 * 1024, max_frame_pixels=1 << 20

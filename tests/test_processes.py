@@ -12,7 +12,6 @@ from __future__ import annotations
 import functools
 import json
 import os
-import shutil
 import signal
 import threading
 import time
@@ -24,7 +23,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from servers import ThreadServer, free_port
+from servers import ThreadServer, copy_models, free_port, zenoh_config_file
 
 from client import wire
 from service.app import create_app
@@ -58,11 +57,7 @@ def without_timings(result: dict[str, Any]) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def models_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("processes") / "models"
-    folder.mkdir()
-    for path in (REPO / "models").glob("*.json"):
-        shutil.copy(path, folder / path.name)
-    return folder
+    return copy_models(tmp_path_factory.mktemp("processes"))
 
 
 @pytest.fixture(scope="module")
@@ -74,10 +69,7 @@ def endpoint() -> str:
 def server(
     models_dir: Path, endpoint: str, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[ThreadServer]:
-    config = tmp_path_factory.mktemp("zenoh") / "zenoh.json5"
-    config.write_text(
-        json.dumps({"scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
-    )
+    config = zenoh_config_file(tmp_path_factory.mktemp("zenoh"))
     settings = Settings(
         models_dir=models_dir,
         detect_processes=2,

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import queue
-import shutil
 import threading
 import time
 from dataclasses import replace
@@ -29,7 +28,7 @@ import httpx
 import numpy as np
 import pytest
 import zenoh
-from servers import ThreadServer
+from servers import ThreadServer, copy_models, free_port
 
 from client import wire
 from client.enrolment import encode_enrolment
@@ -112,11 +111,7 @@ def paint(depth_frame: Frame, person_mask: np.ndarray, persons: dict[str, np.nda
 
 @pytest.fixture()
 def models_dir(tmp_path: Path) -> Path:
-    folder = tmp_path / "models"
-    folder.mkdir()
-    for path in (REPO / "models").glob("*.json"):
-        shutil.copy(path, folder / path.name)
-    return folder
+    return copy_models(tmp_path)
 
 
 def _registry(detector: Detector, models_dir: Path) -> TargetRegistry:
@@ -437,19 +432,11 @@ def test_http_bad_enrolments_get_clear_4xx(paint: Any, person_mask: np.ndarray, 
 # --------------------------------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.mark.shared_data
 def test_zenoh_enrolment_while_frames_flow(
     detector: Detector, paint: Any, person_mask: np.ndarray, models_dir: Path
 ) -> None:
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     registry = _registry(detector, models_dir)
     options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
     frame, later = paint(TARGET), paint(TARGET_LATER, 1)
@@ -677,7 +664,7 @@ def test_http_enrol_by_reference_then_the_next_frame_carries_the_target(paint: A
 def test_zenoh_enrol_by_reference_from_a_robots_frames(
     detector: Detector, paint: Any, models_dir: Path
 ) -> None:
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     registry = TargetRegistry.for_models_dir(detector, models_dir, recent=RecentFrames(4))
     options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
     results: queue.Queue[dict[str, Any]] = queue.Queue()
