@@ -230,7 +230,7 @@ phase "wheelhouse (host pip download)"
 # a copy of the build context, so that the work tree never holds the downloaded wheels
 CONTEXT="$TMP/context"
 mkdir -p "$CONTEXT"
-cp -a Dockerfile .dockerignore compose.yaml pyproject.toml README.md service client models docker "$CONTEXT"/
+cp -a Dockerfile .dockerignore compose.yaml pyproject.toml README.md LICENSE service client models docker "$CONTEXT"/
 rm -f "$CONTEXT"/docker/wheelhouse/*.whl
 PYTHON="$PYTHON" timeout 600 bash docker/fetch-wheels.sh "$CONTEXT/docker/wheelhouse" \
     || die "could not download the dependencies' wheels (Python 3.11, manylinux x86-64) on the host"
