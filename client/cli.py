@@ -622,11 +622,6 @@ def _target_line(target: TargetInfo) -> str:
 def _targets(args: argparse.Namespace) -> int:
     """``fcm-people targets --to ... [--delete NAME]``."""
     try:
-        if args.delete is None and args.to == "zenoh":
-            raise ValueError(
-                "listing targets needs --to http://HOST:PORT: over Zenoh the service answers enrol and "
-                "delete only (--delete NAME works)"
-            )
         service, per_call = _open_service(args, {})
     except ValueError as exc:
         return _fail("targets", str(exc), 2)
@@ -638,7 +633,7 @@ def _targets(args: argparse.Namespace) -> int:
                 service.delete_target(args.delete, **per_call)
                 listed: list[TargetInfo] = []
             else:
-                listed = service.targets()
+                listed = service.targets(**per_call)
     except ValueError as exc:
         return _fail("targets", str(exc), 2)
     except ClientError as exc:

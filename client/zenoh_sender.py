@@ -45,7 +45,14 @@ from ._pending import PendingFrames, ResultQueue, SenderStats
 from .capture.base import CapturedFrame
 from .enrolment import Example, Reference, check_target_name, encode_enrolment, enrol_examples, reference_body
 from .errors import ClientError, ConnectionFailed, DetectError, DetectTimeout, service_error
-from .results import DetectionResult, EnrolmentResult, parse_enrolment, parse_result
+from .results import (
+    DetectionResult,
+    EnrolmentResult,
+    TargetInfo,
+    parse_enrolment,
+    parse_result,
+    parse_targets,
+)
 
 __all__ = ["ZenohSender", "zenoh_config"]
 
@@ -377,6 +384,14 @@ class ZenohSender:
         payload = json.dumps(reference_body(examples, negatives, threshold)).encode()
         value, latency = self._ask(key, payload, timeout)
         return parse_enrolment(value, latency_ms=latency)
+
+    def targets(self, *, timeout: float = 10.0) -> list[TargetInfo]:
+        """The targets the service searches for, by name (query ``<prefix>/targets``).
+
+        Raises :class:`~client.errors.DetectTimeout` as :meth:`enrol`.
+        """
+        value, _ = self._ask(f"{self.prefix}/targets", None, timeout)
+        return parse_targets(value)
 
     def delete_target(self, name: str, *, timeout: float = 10.0) -> None:
         """Stop searching for ``name`` and delete its profile (query ``.../targets/<name>/delete``).

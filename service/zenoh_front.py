@@ -19,11 +19,13 @@ key                               who                         payload
                                                               reply: JSON enrolment, or
                                                               ``reply_err`` + error
 ``<prefix>/targets/<name>/delete`` service queryable          no payload; reply ``{"deleted"}``
+``<prefix>/targets``               service queryable          no payload; reply ``{"targets":
+                                                              [...]}``, as ``GET /v1/targets``
 ================================  ==========================  ===================================
 
 One subscriber on ``<prefix>/*/frame`` serves every robot, one queryable on
-``<prefix>/*/detect`` answers request/reply and one on ``<prefix>/targets/*/*`` enrols and
-deletes targets (when the front end is given a ``TargetRegistry``).  An enrolment payload is
+``<prefix>/*/detect`` answers request/reply and one on ``<prefix>/targets/**`` lists, enrols
+and deletes targets (when the front end is given a ``TargetRegistry``).  An enrolment payload is
 limited to ``max_frame_bytes`` in all, as an HTTP body is; its frames go through the same
 checks as ``/v1/detect``'s.  By reference, the payload is ``{"examples": [{"robot", "frame_id",
 "domain_id"}, ...], "negatives": [...], "threshold": t}`` naming domains of frames the service
@@ -377,7 +379,7 @@ class ZenohFront:
         prefix = self.options.prefix
         self.frames_key = f"{prefix}/*/frame"
         self.detect_key = f"{prefix}/*/detect"
-        self.targets_key = f"{prefix}/targets/*/*"
+        self.targets_key = f"{prefix}/targets/**"  # the listing, and <name>/<action>
         self._targets_queryable: Any = None
         if targets is not None:
             targets.add_listener(self.set_detector)
@@ -744,25 +746,34 @@ class ZenohFront:
             self.metrics.result_published(robot, timings)
 
     def _target_of(self, key_expr: Any) -> tuple[str, str] | None:
-        """``(name, action)`` of ``<prefix>/targets/<name>/<action>``, or None for another key."""
+        """``(name, action)`` of ``<prefix>/targets/<name>/<action>``, ``("", "list")`` for
+        ``<prefix>/targets``, ``("", "")`` for another key below it, None for any other key."""
         key = str(key_expr)
-        head = f"{self.options.prefix}/targets/"
-        if not key.startswith(head):
+        head = f"{self.options.prefix}/targets"
+        if key == head:
+            return "", "list"
+        if not key.startswith(head + "/"):
             return None
-        parts = key[len(head) :].split("/")
-        return (parts[0], parts[1]) if len(parts) == 2 else None
+        parts = key[len(head) + 1 :].split("/")
+        return (parts[0], parts[1]) if len(parts) == 2 else ("", "")
 
     def _answer_target(self, query: zenoh.Query, name: str, action: str) -> None:
         from service.targets import EnrolmentError, decode_enrolment, enrolment_to_dict, parse_references
 
         opts = self.options
         try:
-            if self.targets is None or action not in ("enrol", "delete"):
+            if self.targets is None or action not in ("list", "enrol", "delete"):
                 raise _Rejected(
                     "bad_request",
-                    f"expected {opts.prefix}/targets/<name>/enrol or .../delete, got {query.key_expr}",
+                    f"expected {opts.prefix}/targets, {opts.prefix}/targets/<name>/enrol or "
+                    f".../delete, got {query.key_expr}",
                 )
-            if action == "delete":
+            if action == "list":
+                from service.targets import target_info
+
+                listing = [target_info(model, fixed) for model, fixed in self.targets.profiles()]
+                reply = json.dumps({"targets": listing}).encode()
+            elif action == "delete":
                 self.targets.delete(name)
                 reply = json.dumps({"deleted": name}).encode()
             else:

@@ -240,6 +240,11 @@ def test_enrol_over_zenoh_with_a_domain_id_then_delete_over_zenoh(
     assert target.name == "red" and target.provenance["examples"][0]["selected_by"] == "domain_id"
     found = http.detect(frame(RED, 2, "after-zenoh")).domains[0]  # type: ignore[operator]
     assert found.target_name == "red" and found.is_target
+    listed = run("targets", *zenoh_args)  # the listing over Zenoh is the HTTP one
+    assert listed.returncode == 0, listed.stderr
+    assert listed.stdout.startswith("red  threshold 0.65") and len(listed.stdout.splitlines()) == 1
+    as_json = run("targets", "--json", *zenoh_args)
+    assert json.loads(as_json.stdout)["targets"][0]["name"] == "red"
 
     deleted = run("targets", "--delete", "red", *zenoh_args)
     assert deleted.returncode == 0, deleted.stderr
@@ -416,7 +421,6 @@ def test_no_service_gives_one_line(files: dict[str, str], zenoh_conf: Path) -> N
             ],
             "expected a 16-bit single-channel depth",
         ),
-        (["targets", "--to", "zenoh"], "listing targets needs --to http://HOST:PORT"),
         (
             ["targets", "--to", "http://127.0.0.1:1", "--connect", "tcp/127.0.0.1:7447"],
             "--connect: only with --to zenoh",

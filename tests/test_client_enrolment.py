@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -396,6 +397,8 @@ def test_zenoh_enrol_with_a_mask_and_with_a_domain_id(
     assert red.target.negatives == {"given": 1, "same_frame_humans": 0, "generic": 0}
     assert [r["selected_by"] for r in red.target.provenance["examples"]] == ["domain_id", "mask"]
     assert [t.name for t in http.targets()] == ["navy", "red"]
+    # the Zenoh listing is the HTTP one (TargetInfo compares by identity: compare the fields)
+    assert [asdict(t) for t in sender.targets(timeout=WAIT)] == [asdict(t) for t in http.targets()]
     found = sender.detect(paint(RED, 3, "z-red-3"), timeout=WAIT).domains[0]
     assert found.target_name == "red" and found.targets["red"][1] and not found.targets["navy"][1]
 
