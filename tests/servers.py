@@ -35,7 +35,7 @@ from typing import Any
 import httpx
 import uvicorn
 
-__all__ = ["ServeProcess", "ThreadServer", "copy_models", "free_port", "zenoh_config_file"]
+__all__ = ["ServeProcess", "ThreadServer", "copy_models", "free_port", "run_cli", "zenoh_config_file"]
 
 REPO = Path(__file__).resolve().parents[1]
 HOST = "127.0.0.1"
@@ -57,6 +57,17 @@ def zenoh_config_file(folder: Path) -> Path:
     path = folder / "zenoh.json5"
     path.write_text(json.dumps({"scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}))
     return path
+
+
+def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """``fcm-people ARGS...`` as a subprocess (``python -m service.cli``), its output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "service.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
+    )
 
 
 def free_port(host: str = HOST) -> int:

@@ -17,32 +17,25 @@ from __future__ import annotations
 import json
 import socket
 import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
+import person_frames
 import pytest
-from servers import ServeProcess, copy_models, free_port, zenoh_config_file
+from servers import ServeProcess, copy_models, free_port, run_cli, zenoh_config_file
 
-from client.capture import CapturedFrame, PcdSource
+from client.capture import CapturedFrame
 from client.http import HttpClient
 
 REPO = Path(__file__).resolve().parents[1]
-PCD = Path(__file__).resolve().parent / "fixtures" / "person.pcd"
 NAVY, RED = (30, 40, 110), (190, 40, 35)
 WAIT = 20.0
 
 
 def run(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "service.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=REPO,
-    )
+    return run_cli(*args, timeout=timeout)
 
 
 def one_error_line(result: subprocess.CompletedProcess[str], command: str, status: int = 1) -> str:
@@ -102,25 +95,13 @@ def zenoh_args(endpoint: str, zenoh_conf: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def person() -> CapturedFrame:
-    with PcdSource(PCD) as source:
-        (frame,) = list(source)
-    return frame
+    return person_frames.person_frame()
 
 
 @pytest.fixture(scope="module")
 def person_mask() -> np.ndarray:
     """The person domain's exact pixels (domain 0, the one human of the frame)."""
-    from service.core.io import frame_from_pcd
-    from service.core.loading import load_detector
-
-    frame = frame_from_pcd(PCD)
-    analysis = load_detector(REPO / "models").analyse(frame)
-    human = analysis.detection.domains[0]
-    assert human.is_human and not analysis.detection.domains[1].is_human
-    x0, y0, x1, y1 = human.box
-    mask = np.zeros(frame.shape, bool)
-    mask[y0 : y1 + 1, x0 : x1 + 1] = analysis.masks[0]
-    return mask
+    return person_frames.person_mask()
 
 
 def painted(

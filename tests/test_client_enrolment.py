@@ -23,10 +23,11 @@ from typing import Any
 
 import httpx
 import numpy as np
+import person_frames
 import pytest
 from servers import ThreadServer, copy_models, free_port, zenoh_config_file
 
-from client.capture import CapturedFrame, PcdSource
+from client.capture import CapturedFrame
 from client.enrolment import encode_enrolment, enrol_examples, reference_body
 from client.errors import DetectTimeout, RequestRejected, ServiceBusy
 from client.http import HttpClient
@@ -34,7 +35,6 @@ from client.results import EnrolmentResult, TargetInfo
 from client.zenoh_sender import ZenohSender
 
 REPO = Path(__file__).resolve().parents[1]
-PCD = Path(__file__).resolve().parent / "fixtures" / "person.pcd"
 NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
 WAIT = 20.0
 NAVY, RED = (30, 40, 110), (190, 40, 35)
@@ -116,25 +116,13 @@ def clients(http: HttpClient, sender: ZenohSender) -> Iterator[tuple[HttpClient,
 
 @pytest.fixture(scope="module")
 def person() -> CapturedFrame:
-    with PcdSource(PCD) as source:
-        (frame,) = list(source)
-    return frame
+    return person_frames.person_frame()
 
 
 @pytest.fixture(scope="module")
 def person_mask() -> np.ndarray:
     """The person domain's exact pixels (domain 0, the one human of the frame)."""
-    from service.core.io import frame_from_pcd
-    from service.core.loading import load_detector
-
-    frame = frame_from_pcd(PCD)
-    analysis = load_detector(REPO / "models").analyse(frame)
-    human = analysis.detection.domains[0]
-    assert human.is_human and not analysis.detection.domains[1].is_human
-    x0, y0, x1, y1 = human.box
-    mask = np.zeros(frame.shape, bool)
-    mask[y0 : y1 + 1, x0 : x1 + 1] = analysis.masks[0]
-    return mask
+    return person_frames.person_mask()
 
 
 @pytest.fixture(scope="module")
