@@ -417,7 +417,6 @@ class DetectionProcesses:
             int(max_frame_pixels),
         )
         self.max_frame_bytes = int(max_frame_bytes)
-        self.max_frame_pixels = int(max_frame_pixels)
         self.task_timeout_s = task_timeout_s
         self.start_timeout_s = start_timeout_s
         self._ctx = multiprocessing.get_context("spawn")
