@@ -39,7 +39,7 @@ import numpy as np
 
 from .alloc import keep_large_buffers
 from .capture import BACKENDS, BaseSource, CameraIntrinsics, CapturedFrame, open_source, record
-from .capture.files import read_image
+from .capture.files import read_colour, read_depth, read_image
 from .enrolment import Example, Reference
 from .errors import CaptureError, ClientError, DetectTimeout, ServiceError
 from .results import DetectionResult, EnrolmentResult, TargetInfo
@@ -415,35 +415,20 @@ def example_files(args: argparse.Namespace) -> list[tuple[str, str, str, str | N
     return out
 
 
-def _read_image(path: str, what: str) -> np.ndarray:
-    """:func:`client.capture.files.read_image`, its refusal as a ``ValueError`` (a usage error)."""
-    try:
-        return read_image(Path(path), what)
-    except CaptureError as exc:
-        raise ValueError(str(exc)) from None
-
-
 def _read_example(
     depth_path: str, colour_path: str, mask_path: str | None, intrinsics: CameraIntrinsics
 ) -> tuple[CapturedFrame, np.ndarray | None]:
-    depth = _read_image(depth_path, "depth")
-    if depth.ndim != 2 or depth.dtype != np.uint16:
-        raise ValueError(
-            f"depth {depth_path}: a {depth.dtype} image of shape {depth.shape}; expected a 16-bit "
-            "single-channel depth image in millimetres"
-        )
-    colour = _read_image(colour_path, "color")
-    if colour.ndim == 2:
-        colour = np.repeat(colour[:, :, None], 3, axis=2)
-    if colour.dtype != np.uint8 or colour.shape[:2] != depth.shape:
-        raise ValueError(
-            f"color {colour_path}: a {colour.dtype} image of shape {colour.shape}; expected an 8-bit "
-            f"colour image registered to the depth image {depth_path} ({depth.shape[0]} x {depth.shape[1]})"
-        )
+    """One example's files (the readers of :mod:`client.capture.files`), refusals as ``ValueError``
+    (a usage error)."""
+    try:
+        depth = read_depth(Path(depth_path), "depth")
+        colour = read_colour(Path(colour_path), Path(depth_path), depth.shape, "color")
+        mask = None if mask_path is None else read_image(Path(mask_path), "mask")
+    except CaptureError as exc:
+        raise ValueError(str(exc)) from None
     frame = CapturedFrame(depth=depth, intrinsics=intrinsics, color=colour, frame_id=Path(depth_path).name)
-    if mask_path is None:
+    if mask is None:
         return frame, None
-    mask = _read_image(mask_path, "mask")
     return frame, np.asarray(mask.any(axis=2) if mask.ndim == 3 else mask != 0)
 
 

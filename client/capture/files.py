@@ -104,6 +104,32 @@ def read_image(path: Path, what: str = "replay") -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
+def read_depth(path: Path, what: str = "replay") -> np.ndarray:
+    """A 16-bit single-channel depth image, or :class:`CaptureError` naming what it is instead."""
+    depth = read_image(path, what)
+    if depth.ndim != 2 or depth.dtype != np.uint16:
+        raise CaptureError(
+            f"{what}: {path} is a {depth.dtype} image of shape {depth.shape}; "
+            "expected a 16-bit single-channel depth image in millimetres"
+        )
+    return depth
+
+
+def read_colour(
+    path: Path, depth_path: Path, depth_shape: tuple[int, ...], what: str = "replay"
+) -> np.ndarray:
+    """An 8-bit colour image registered to the depth image ``depth_path`` (grey becomes RGB)."""
+    colour = read_image(path, what)
+    if colour.ndim == 2:
+        colour = np.repeat(colour[:, :, None], 3, axis=2)
+    if colour.dtype != np.uint8 or colour.shape[:2] != tuple(depth_shape):
+        raise CaptureError(
+            f"{what}: colour {path} is a {colour.dtype} image of shape {colour.shape}; expected an 8-bit "
+            f"colour image registered to the depth image {depth_path} ({depth_shape[0]} x {depth_shape[1]})"
+        )
+    return colour
+
+
 class ImagePairSource(BaseSource):
     """Replay depth/colour image files (see the module docstring for the layouts).
 
@@ -153,24 +179,12 @@ class ImagePairSource(BaseSource):
             self._next, self._pass = 0, self._pass + 1
         depth_path, color_path = self.pairs[self._next]
         self._next += 1
-        depth = read_image(depth_path)
-        if depth.ndim != 2 or depth.dtype != np.uint16:
-            raise CaptureError(
-                f"replay: {depth_path} is a {depth.dtype} image of shape {depth.shape}; "
-                "expected a 16-bit single-channel depth image"
-            )
+        depth = read_depth(depth_path)
         if self.depth_unit_mm != 1.0:
             depth = np.clip(np.rint(depth * self.depth_unit_mm), 0, 65535).astype(np.uint16)
         color = None
         if self.color and color_path is not None:
-            color = read_image(color_path)
-            if color.ndim == 2:
-                color = np.repeat(color[:, :, None], 3, axis=2)
-            if color.dtype != np.uint8 or color.shape[:2] != depth.shape:
-                raise CaptureError(
-                    f"replay: colour {color_path} ({color.dtype} {color.shape}) is not an 8-bit image "
-                    f"registered to the depth {depth_path} ({depth.shape})"
-                )
+            color = read_colour(color_path, depth_path, depth.shape)
         if self.pacer is not None:
             self.pacer.wait(None)
         frame_id = depth_path.name if not self._pass else f"{depth_path.name}@{self._pass}"
