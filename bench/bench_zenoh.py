@@ -74,11 +74,14 @@ class NullDetector:
         return Detection(domains=(), timings={"total_ms": 0.0}, frame_id=frame.frame_id, shape=frame.shape)
 
 
-def serve(endpoint: str, workers: int, null: bool, processes: int = 0) -> None:
+def serve(endpoint: str, workers: int, null: bool, processes: int = 0, heap_pad: bool = True) -> None:
+    from service.allocator import keep_freed_heap
     from service.core.loading import load_detector
     from service.processes import DetectionProcesses
     from service.zenoh_front import ZenohFront, ZenohOptions
 
+    if heap_pad:
+        keep_freed_heap()  # as ``fcm-people serve`` does (its worker processes do it themselves)
     detector: Any = NullDetector() if null else load_detector()
     options = ZenohOptions(
         mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, workers=workers, query_workers=1
@@ -127,6 +130,19 @@ def pss_mb(pid: int) -> float:
     return float("nan")
 
 
+def tree_usage(pid: int) -> tuple[float, int]:
+    """CPU seconds (user + system) and minor page faults so far of ``pid``'s process tree."""
+    ticks, faults = 0, 0
+    for p in tree_pids(pid):
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rpartition(")")[2].split()
+        except OSError:
+            continue
+        faults += int(fields[7])  # minflt (field 10 of proc(5))
+        ticks += int(fields[11]) + int(fields[12])  # utime + stime (fields 14, 15)
+    return ticks / os.sysconf("SC_CLK_TCK"), faults
+
+
 def tree_rss_mb(pid: int) -> tuple[float, float, int, float]:
     """Summed VmRSS and VmHWM of ``pid``'s process tree, how many processes it has, and its
     summed PSS (RSS counts shared pages once per process, so its sum overstates; PSS does not)."""
@@ -142,7 +158,7 @@ def tree_rss_mb(pid: int) -> tuple[float, float, int, float]:
 
 
 class Service:
-    def __init__(self, workers: int, null: bool = False, processes: int = 0) -> None:
+    def __init__(self, workers: int, null: bool = False, processes: int = 0, heap_pad: bool = True) -> None:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
@@ -150,6 +166,8 @@ class Service:
         cmd = [sys.executable, __file__, "--serve", self.endpoint, "--workers", str(workers)]
         if null:
             cmd.append("--null")
+        if not heap_pad:
+            cmd.append("--no-heap-pad")
         if processes:
             cmd += ["--processes", str(processes)]
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
@@ -295,10 +313,16 @@ def main() -> None:
         "--processes", type=int, default=0, help="detection worker processes (0: detect in the threads)"
     )
     parser.add_argument("--serve", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--no-heap-pad",
+        dest="heap_pad",
+        action="store_false",
+        help="serve with glibc's default trimming, not service.allocator.keep_freed_heap (for the A/B)",
+    )
     parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.serve:
-        serve(args.serve, args.workers, args.null, args.processes)
+        serve(args.serve, args.workers, args.null, args.processes, args.heap_pad)
         return
 
     frame = office_frame()
@@ -310,18 +334,23 @@ def main() -> None:
     )
 
     null_seconds = min(args.seconds, 10.0)
-    service = Service(args.workers, null=True)
+    service = Service(args.workers, null=True, heap_pad=args.heap_pad)
     try:
+        null_before = tree_usage(service.proc.pid)
         null = latency_run(service.endpoint, frame, args.fps, null_seconds)
+        null_cpu_ms = (tree_usage(service.proc.pid)[0] - null_before[0]) * 1000 / max(null["results"], 1)
     finally:
         service.close()
 
-    service = Service(args.workers, processes=args.processes)
+    service = Service(args.workers, processes=args.processes, heap_pad=args.heap_pad)
     try:
         rss_idle = rss_mb(service.proc.pid)
         tree_idle = tree_rss_mb(service.proc.pid)
+        before = tree_usage(service.proc.pid)
         real = latency_run(service.endpoint, frame, args.fps, args.seconds)
+        between, own_cpu = tree_usage(service.proc.pid), time.process_time()
         tp = throughput_run(service.endpoint, frame, args.robots, args.throughput_seconds)
+        after, own_cpu = tree_usage(service.proc.pid), time.process_time() - own_cpu
         rss, hwm = rss_mb(service.proc.pid)
         tree = tree_rss_mb(service.proc.pid)
     finally:
@@ -334,6 +363,7 @@ def main() -> None:
     print(f"   null detector ({null_seconds:g} s): {null['results']}/{null['sent']} results")
     row("front end + Zenoh p50", pct(null["lat"], 50), f"<= {TARGETS['p50_ms']:g} ms")
     row("front end + Zenoh p99", pct(null["lat"], 99), f"<= {TARGETS['p99_ms']:g} ms")
+    row("front end + Zenoh CPU per result", null_cpu_ms, "-")
     print(
         f"   real detector ({args.seconds:g} s): {real['results']}/{real['sent']} results, "
         f"{real['dropped']} dropped (latest frame wins)"
@@ -342,9 +372,17 @@ def main() -> None:
     row("frame -> result p99", pct(real["lat"], 99), f"<= {TARGETS['p99_ms']:g} ms")
     row("  of which detector p50 (result timings)", pct(real["det"], 50), "-")
     row("  latency - detector p50", pct(real["lat"] - real["det"], 50), "-")
+    row("service CPU per result", (between[0] - before[0]) * 1000 / max(real["results"], 1), "-")
+    row("service minor page faults per result", (between[1] - before[1]) / max(real["results"], 1), "-", "")
     print(f"\n2. throughput, {args.robots} robots closed loop, {args.throughput_seconds:g} s")
     row("sustained results/s", tp["fps"], f">= {TARGETS['fps']:g}/s per 2-core instance", "/s")
     row("latency p50 under load", pct(tp["lat"], 50), "-")
+    # The robots run on the same 2 cores: what the service itself uses per result says what
+    # 2 cores of its own would sustain (a projection, assuming it scales to both cores).
+    service_cpu_ms = (after[0] - between[0]) * 1000 / max(tp["results"], 1)
+    row("service CPU per result (all its processes)", service_cpu_ms, "-")
+    row("robots' CPU (this process) per result", own_cpu * 1000 / max(tp["results"], 1), "-")
+    row("2 dedicated cores / service CPU per result", 2000 / max(service_cpu_ms, 1e-9), "projection", "/s")
     print("\n3. service process memory")
     row("RSS after start", rss_idle[0], "-", "MB")
     row("RSS at the end", rss, f"<= {TARGETS['rss_mb']:g} MB", "MB")

@@ -16,8 +16,9 @@
 4. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
    stopped pool), the detection processes and the detection pool.
 
-``run(settings)`` configures logging and serves the app with uvicorn (one process; Zenoh must
-not be opened before a fork, so there are no uvicorn workers).
+``run(settings)`` configures logging, keeps the freed heap between frames
+(``service.allocator``) and serves the app with uvicorn (one process; Zenoh must not be opened
+before a fork, so there are no uvicorn workers).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from typing import Any
 
 from fastapi import FastAPI
 
+from service.allocator import keep_freed_heap
 from service.api import ROUTERS
 from service.api.errors import install_handlers
 from service.api.pool import DetectionPool
@@ -199,6 +201,7 @@ def run(settings: Settings) -> int:
     import uvicorn
 
     configure_logging(settings.log_level, settings.log_format)
+    keep_freed_heap()
     config = uvicorn.Config(
         create_app(settings),
         host=settings.host,

@@ -84,6 +84,7 @@ from typing import Any
 import numpy as np
 
 from client import wire
+from service.allocator import keep_freed_heap
 from service.core.frame import Frame, FrameError
 from service.frames import FrameTooLarge, wire_to_frame
 from service.recent import CachedDomain, CachedFrame, RecentFrames
@@ -340,6 +341,7 @@ class _WorkerState:
 def _worker_main(conn: Connection, models_dir: str | None, mode: str, max_pixels: int) -> None:
     """A worker process: load, say ready, then answer tasks until the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us; a Ctrl-C reaches us too
+    keep_freed_heap()
     try:
         state = _WorkerState(models_dir, mode)
     except BaseException as exc:

@@ -140,7 +140,14 @@ def segment_frame(
     lap("floor_ms")
     labelling = label_domains(points, valid, config.neighbour_distance_mm)
     lap("labelling_ms")
-    stats = domain_stats(labelling, height, across, min_pixels=config.min_pixels)
+    stats = domain_stats(
+        labelling,
+        height,
+        across,
+        min_pixels=config.min_pixels,
+        max_height_m=config.max_height_m,
+        max_width_m=config.max_width_m,
+    )
     gated = size_gate(stats, config, frame.shape)
     gated_runs = stats.runs.subset(gated)
     gated_labels = np.zeros(frame.shape[0] * frame.shape[1], dtype=np.int32)

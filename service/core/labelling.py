@@ -17,6 +17,7 @@ contiguous pixels of each run), never pixel by pixel in Python.  The brute-force
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -31,10 +32,12 @@ __all__ = ["Labelling", "Runs", "label_domains", "neighbour_edges"]
 class Runs:
     """The runs of some domains and the per-domain reductions over them.
 
-    ``pixels`` holds the flat raster indices of the runs' pixels, run after run; ``starts`` the
-    index in ``pixels`` of each run's first pixel; ``domain`` the domain (``0 .. n_domains-1``)
-    of each run.  A run's pixels are contiguous in ``pixels``, so every reduction is one
-    ``ufunc.reduceat`` over runs and one accumulation over domains.
+    A run is a horizontal segment of one image row: ``first`` holds the flat raster index of its
+    first pixel, ``lengths`` its number of pixels and ``domain`` its domain (``0 ..
+    n_domains-1``).  ``pixels`` lists the runs' pixels run after run (built on first use) and
+    ``starts`` the index in ``pixels`` of each run's first pixel, so a reduction over pixels is
+    one ``ufunc.reduceat``.  Choosing runs (:meth:`subset`) costs what the runs cost, not their
+    pixels.
 
     ``domain_starts`` is set when the runs are grouped by domain, domain after domain (as
     :meth:`subset` returns them): the index of each domain's first run.  A domain's pixels are
@@ -43,15 +46,28 @@ class Runs:
     domains in 19k runs: 0.22 ms instead of 1.9 ms for a min and a max).
     """
 
-    pixels: np.ndarray
-    starts: np.ndarray
+    first: np.ndarray
+    lengths: np.ndarray
     domain: np.ndarray
     n_domains: int
     domain_starts: np.ndarray | None = None
 
+    @cached_property
+    def starts(self) -> np.ndarray:
+        starts = np.zeros(len(self.lengths), dtype=np.intp)
+        np.cumsum(self.lengths[:-1], out=starts[1:])
+        return starts
+
+    @cached_property
+    def pixels(self) -> np.ndarray:
+        """Flat raster indices of the runs' pixels, run after run."""
+        total = int(self.lengths.sum())
+        return np.repeat(self.first - self.starts, self.lengths) + np.arange(total)
+
     @property
-    def lengths(self) -> np.ndarray:
-        return np.diff(self.starts, append=len(self.pixels))
+    def last(self) -> np.ndarray:
+        """Flat raster index of each run's last pixel."""
+        return self.first + self.lengths - 1
 
     def pixel_counts(self) -> np.ndarray:
         return np.bincount(self.domain, self.lengths, minlength=self.n_domains).astype(np.int64)
@@ -105,17 +121,12 @@ class Runs:
         kept = np.flatnonzero(position[self.domain] != np.iinfo(key).max)
         runs = kept[np.argsort(position[self.domain[kept]], kind="stable")]
         new_domain = position[self.domain[runs]].astype(np.intp)
-        lengths = self.lengths[runs]
-        starts = np.zeros(len(runs), dtype=np.intp)
-        np.cumsum(lengths[:-1], out=starts[1:])
-        offsets = np.repeat(self.starts[runs] - starts, lengths) + np.arange(int(lengths.sum()))
-        domain_starts = np.searchsorted(new_domain, np.arange(len(domains)))
         return Runs(
-            pixels=self.pixels[offsets],
-            starts=starts,
+            first=self.first[runs],
+            lengths=self.lengths[runs],
             domain=new_domain,
             n_domains=len(domains),
-            domain_starts=domain_starts,
+            domain_starts=np.searchsorted(new_domain, np.arange(len(domains))),
         )
 
 
@@ -220,6 +231,8 @@ def label_domains(points: PointGrid, valid: np.ndarray, max_distance_mm: float =
         domain_of_run = domain_of_run.astype(np.int32)
     return Labelling(
         shape=(height, width),
-        runs=Runs(pixels=pixels, starts=run_starts, domain=domain_of_run, n_domains=int(n_domains)),
+        runs=Runs(
+            first=pixels[run_starts], lengths=run_lengths, domain=domain_of_run, n_domains=int(n_domains)
+        ),
         run_of_pixel=run_of_pixel,
     )

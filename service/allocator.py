@@ -1,0 +1,45 @@
+"""Keep the freed heap between frames, so that a frame does not page-fault its arrays back in.
+
+One detection allocates tens of megabytes of short-lived numpy arrays (a 640x480 float32 array
+is 1.2 MB).  When they are freed, glibc's malloc gives the free top of the heap back to the
+kernel (once it exceeds ``M_TRIM_THRESHOLD``), and the next frame faults the same pages in
+again: about 2700 minor page faults per office1 frame in the service (the faults figure of
+``bench/bench_zenoh.py``, which reads them from ``/proc``).
+
+``M_TOP_PAD`` keeps that much free memory at the top of each heap instead.  Measured with
+``python bench/bench_zenoh.py --seconds 10 --throughput-seconds 5``, three runs each way,
+alternating, without and with ``MALLOC_TOP_PAD_=67108864`` (the same setting by environment):
+
+* frame -> result p50: 21.4 / 17.7 / 20.4 ms against 18.8 / 16.7 / 19.3 ms,
+* sustained results/s (4 robots): 55.8 / 65.1 / 60.2 against 67.4 / 69.6 / 61.4,
+* service RSS at the end: 185-187 MB against 209-210 MB,
+* faults per frame (above): about 2700 against 0.
+
+Back-to-back calls (``bench/bench_core.py``) do not change: the cost is paid after idling.
+glibc only; elsewhere (musl, macOS) this does nothing.  An operator's own
+``MALLOC_TOP_PAD_`` wins.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+
+__all__ = ["HEAP_TOP_PAD_BYTES", "keep_freed_heap"]
+
+HEAP_TOP_PAD_BYTES = 64 * 1024 * 1024
+_M_TOP_PAD = -2  # glibc <malloc.h>
+
+
+def keep_freed_heap(pad_bytes: int = HEAP_TOP_PAD_BYTES) -> bool:
+    """Ask glibc's malloc to keep ``pad_bytes`` free at the top of each heap (``mallopt
+    M_TOP_PAD``).  True when set; False without glibc or when ``MALLOC_TOP_PAD_`` is set."""
+    if "MALLOC_TOP_PAD_" in os.environ:
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (AttributeError, OSError):
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(_M_TOP_PAD, int(pad_bytes)))
