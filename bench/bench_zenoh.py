@@ -14,7 +14,8 @@ Phases
    back (frames replaced by a newer one before processing are counted as dropped).  The same
    run with a null detector (returns no domains at once) gives the front end's own share.
 2. throughput: ``--robots`` robots, each publishing its next frame as soon as its previous
-   result arrives (closed loop), for ``--throughput-seconds``: results per second.
+   result arrives (closed loop), for ``--throughput-seconds``: results per second, and the
+   CPU time the service (all its processes, from ``/proc``) and the robots spent per result.
 3. memory: VmRSS and VmHWM (peak) of the service process, and of its whole process tree
    (the service plus its detection processes with ``--processes N``).
 """
@@ -377,12 +378,14 @@ def main() -> None:
     print(f"\n2. throughput, {args.robots} robots closed loop, {args.throughput_seconds:g} s")
     row("sustained results/s", tp["fps"], f">= {TARGETS['fps']:g}/s per 2-core instance", "/s")
     row("latency p50 under load", pct(tp["lat"], 50), "-")
-    # The robots run on the same 2 cores: what the service itself uses per result says what
-    # 2 cores of its own would sustain (a projection, assuming it scales to both cores).
+    # The robots run on the same 2 cores.  What the service itself uses per result bounds what
+    # 2 cores of its own could sustain: an upper bound, reached only if its work spread over
+    # both cores (one detection thread cannot; two contend for the GIL), not a measurement.
     service_cpu_ms = (after[0] - between[0]) * 1000 / max(tp["results"], 1)
     row("service CPU per result (all its processes)", service_cpu_ms, "-")
     row("robots' CPU (this process) per result", own_cpu * 1000 / max(tp["results"], 1), "-")
-    row("2 dedicated cores / service CPU per result", 2000 / max(service_cpu_ms, 1e-9), "projection", "/s")
+    bound = 2000 / max(service_cpu_ms, 1e-9)
+    row("2 cores / service CPU per result", bound, "upper bound, not measured", "/s")
     print("\n3. service process memory")
     row("RSS after start", rss_idle[0], "-", "MB")
     row("RSS at the end", rss, f"<= {TARGETS['rss_mb']:g} MB", "MB")

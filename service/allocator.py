@@ -7,14 +7,15 @@ again: about 2700 minor page faults per office1 frame in the service (the faults
 ``bench/bench_zenoh.py``, which reads them from ``/proc``).
 
 ``M_TOP_PAD`` keeps that much free memory at the top of each heap instead.  Measured with
-``python bench/bench_zenoh.py --seconds 10 --throughput-seconds 5``, three runs each way,
-alternating, without and with ``MALLOC_TOP_PAD_=67108864`` (the same setting by environment):
+``python bench/bench_zenoh.py --seconds 10 --throughput-seconds 5 [--no-heap-pad]``, three
+runs each way, alternating, with the 32 MiB pad and without (a shared 2-core machine):
 
-* frame -> result p50: 21.4 / 17.7 / 20.4 ms against 18.8 / 16.7 / 19.3 ms,
-* sustained results/s (4 robots): 55.8 / 65.1 / 60.2 against 67.4 / 69.6 / 61.4,
-* service RSS at the end: 185-187 MB against 209-210 MB,
-* faults per frame (above): about 2700 against 0.
+* minor page faults per result: 53 against 2350,
+* frame -> result p50: 15.8 / 20.1 / 20.7 ms against 19.4 / 20.8 / 23.7 ms,
+* sustained results/s (4 robots): 72.9 / 63.2 / 54.8 against 64.0 / 51.0 / 56.0,
+* service RSS at the end: 202-204 MB against 183-191 MB.
 
+16 MiB left 1500 faults per result and 8 MiB 3560; 64 MiB was no faster than 32 MiB.
 Back-to-back calls (``bench/bench_core.py``) do not change: the cost is paid after idling.
 glibc only; elsewhere (musl, macOS) this does nothing.  An operator's own
 ``MALLOC_TOP_PAD_`` wins.
@@ -27,7 +28,7 @@ import os
 
 __all__ = ["HEAP_TOP_PAD_BYTES", "keep_freed_heap"]
 
-HEAP_TOP_PAD_BYTES = 64 * 1024 * 1024
+HEAP_TOP_PAD_BYTES = 32 * 1024 * 1024
 _M_TOP_PAD = -2  # glibc <malloc.h>
 
 
