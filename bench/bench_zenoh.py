@@ -76,8 +76,8 @@ class NullDetector:
 
 
 def serve(endpoint: str, workers: int, null: bool, processes: int = 0, heap_pad: bool = True) -> None:
-    from service.allocator import keep_freed_heap
     from service.core.loading import load_detector
+    from service.memory import freeze_startup_objects, keep_freed_heap
     from service.processes import DetectionProcesses
     from service.zenoh_front import ZenohFront, ZenohOptions
 
@@ -92,6 +92,7 @@ def serve(endpoint: str, workers: int, null: bool, processes: int = 0, heap_pad:
         pool.targets_changed(detector)  # the workers detect with exactly this detector's targets
     try:
         with ZenohFront(detector, options, processes=pool) as front:
+            freeze_startup_objects()  # as the service's lifespan does
             print("ready", flush=True)
             sys.stdin.read()  # until the parent closes our stdin
             stats = front.stats
@@ -318,7 +319,7 @@ def main() -> None:
         "--no-heap-pad",
         dest="heap_pad",
         action="store_false",
-        help="serve with glibc's default trimming, not service.allocator.keep_freed_heap (for the A/B)",
+        help="serve with glibc's default trimming, not service.memory.keep_freed_heap (for the A/B)",
     )
     parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()

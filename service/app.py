@@ -13,11 +13,13 @@
    listener bumps their target-set version after each enrolment), before any Zenoh session,
 3. starts the Zenoh front end (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is
    off: it is imported only then, so an HTTP-only service never imports zenoh,
-4. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
+4. when the app owns its process (``run``), moves the objects of start-up out of the garbage
+   collector's way (``service.memory.freeze_startup_objects``),
+5. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
    stopped pool), the detection processes and the detection pool.
 
 ``run(settings)`` configures logging, keeps the freed heap between frames
-(``service.allocator``) and serves the app with uvicorn (one process; Zenoh must not be opened
+(``service.memory``) and serves the app with uvicorn (one process; Zenoh must not be opened
 before a fork, so there are no uvicorn workers).
 """
 
@@ -35,12 +37,12 @@ from typing import Any
 
 from fastapi import FastAPI
 
-from service.allocator import keep_freed_heap
 from service.api import ROUTERS
 from service.api.errors import install_handlers
 from service.api.pool import DetectionPool
 from service.api.state import ServiceState
 from service.core.detector import Detector
+from service.memory import freeze_startup_objects, keep_freed_heap
 from service.metrics import ServiceMetrics
 from service.settings import Settings
 
@@ -155,6 +157,8 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if settings.zenoh_enabled:
             state.zenoh = await asyncio.to_thread(_start_zenoh, state)
             log.info("Zenoh front end started (key prefix %s)", settings.key_prefix)
+        if app.state.owns_process:
+            freeze_startup_objects()
         yield
     finally:
         state.not_ready_reason = "shutting down"
@@ -170,8 +174,13 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         log.info("stopped")
 
 
-def create_app(settings: Settings, *, metrics: ServiceMetrics | None = None) -> FastAPI:
-    """The FastAPI app for ``settings``; nothing is loaded until its lifespan runs."""
+def create_app(
+    settings: Settings, *, metrics: ServiceMetrics | None = None, owns_process: bool = False
+) -> FastAPI:
+    """The FastAPI app for ``settings``; nothing is loaded until its lifespan runs.
+
+    ``owns_process`` (as ``run`` does): the app is its process's only one, so once started it
+    freezes the start-up objects (``service.memory``); an app among others (tests) does not."""
     # OpenCV's own decoder limit, a backstop for TIFF/JPEG bombs (read at the first decode).
     os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(settings.max_frame_pixels))
     app = FastAPI(
@@ -181,6 +190,7 @@ def create_app(settings: Settings, *, metrics: ServiceMetrics | None = None) -> 
         lifespan=lifespan,
     )
     app.state.service = ServiceState(settings=settings, metrics=metrics or ServiceMetrics())
+    app.state.owns_process = owns_process
     install_handlers(app)
     for router in ROUTERS:
         app.include_router(router)
@@ -203,7 +213,7 @@ def run(settings: Settings) -> int:
     configure_logging(settings.log_level, settings.log_format)
     keep_freed_heap()
     config = uvicorn.Config(
-        create_app(settings),
+        create_app(settings, owns_process=True),
         host=settings.host,
         port=settings.port,
         log_config=None,

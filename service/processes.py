@@ -84,9 +84,9 @@ from typing import Any
 import numpy as np
 
 from client import wire
-from service.allocator import keep_freed_heap
 from service.core.frame import Frame, FrameError
 from service.frames import FrameTooLarge, wire_to_frame
+from service.memory import freeze_startup_objects, keep_freed_heap
 from service.recent import CachedDomain, CachedFrame, RecentFrames
 
 __all__ = [
@@ -347,6 +347,7 @@ def _worker_main(conn: Connection, models_dir: str | None, mode: str, max_pixels
     except BaseException as exc:
         conn.send_bytes(json.dumps({"status": "failed", "message": f"{type(exc).__name__}: {exc}"}).encode())
         return
+    freeze_startup_objects()
     conn.send_bytes(json.dumps({"status": "ready", "pid": os.getpid()}).encode())
     while True:
         try:

@@ -1,4 +1,12 @@
-"""Keep the freed heap between frames, so that a frame does not page-fault its arrays back in.
+"""How the service process keeps its memory between frames: two settings made at start-up.
+
+1. ``keep_freed_heap``: keep the freed heap, so that a frame does not page-fault its arrays
+   back in.
+2. ``freeze_startup_objects``: keep the objects of start-up out of the garbage collector's
+   full collections.
+
+Freed heap
+----------
 
 One detection allocates tens of megabytes of short-lived numpy arrays (a 640x480 float32 array
 is 1.2 MB).  When they are freed, glibc's malloc gives the free top of the heap back to the
@@ -19,14 +27,26 @@ runs each way, alternating, with the 32 MiB pad and without (a shared 2-core mac
 Back-to-back calls (``bench/bench_core.py``) do not change: the cost is paid after idling.
 glibc only; elsewhere (musl, macOS) this does nothing.  An operator's own
 ``MALLOC_TOP_PAD_`` wins.
+
+Start-up objects
+----------------
+A loaded service holds some 54k objects the collector tracks (modules, FastAPI and pydantic
+schemas, zenoh, the models), and each detection makes enough small objects (domains,
+contours as lists) to run a full collection every 30 frames or so, which walks all of them:
+the 5 % of frames that took 20-30 ms longer.  ``gc.freeze`` moves what is alive after
+start-up to a permanent generation that collections skip; later objects are collected as
+before.  Measured with ``bench/bench_zenoh.py``'s latency run (office1, 30 fps, 15 s), twice
+each way: frame -> result p99 41.3 / 35.8 ms without, 23.8 / 24.6 ms with; latency minus the
+detector's own time at p99 26.9 / 23.1 ms against 6.0 / 5.5 ms; p50 unchanged (16-17 ms).
 """
 
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 
-__all__ = ["HEAP_TOP_PAD_BYTES", "keep_freed_heap"]
+__all__ = ["HEAP_TOP_PAD_BYTES", "freeze_startup_objects", "keep_freed_heap"]
 
 HEAP_TOP_PAD_BYTES = 32 * 1024 * 1024
 _M_TOP_PAD = -2  # glibc <malloc.h>
@@ -44,3 +64,10 @@ def keep_freed_heap(pad_bytes: int = HEAP_TOP_PAD_BYTES) -> bool:
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int
     return bool(mallopt(_M_TOP_PAD, int(pad_bytes)))
+
+
+def freeze_startup_objects() -> None:
+    """Collect once, then move every object alive now to the collector's permanent generation
+    (``gc.freeze``): call it when start-up is done, before the first frame."""
+    gc.collect()
+    gc.freeze()
