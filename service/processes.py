@@ -21,10 +21,11 @@ queryable call.  It takes the frame as wire bytes (or, for multipart uploads, a 
 builds the ``Frame``), detects it in this thread (``processes is None``: the threaded path) or
 in a worker process, keeps it among the recent frames (:mod:`service.recent`) when it has a
 frame id, and returns an :class:`Outcome`: the result already encoded as JSON
-(``client.wire.encode_result`` of ``detection_to_dict``), the detector's timings, the decode
-time and the overlay PNG when asked for.  Both paths give the same bytes except the timings.
-Bad frames raise :class:`~service.frames.FrameTooLarge` or :class:`~service.core.frame.FrameError`
-(with ``frame_id`` set when the frame id was known), in both paths.
+(``detection_to_json``, the text of ``client.wire.encode_result(detection_to_dict(...))``),
+the detector's timings, the decode time and the overlay PNG when asked for.  Both paths give
+the same bytes except the timings.  Bad frames raise :class:`~service.frames.FrameTooLarge` or
+:class:`~service.core.frame.FrameError` (with ``frame_id`` set when the frame id was known), in
+both paths.
 
 The protocol (no pickle)
 ------------------------
@@ -110,7 +111,7 @@ class WorkerFailed(RuntimeError):
 class Outcome:
     """One detected frame, whatever path it took."""
 
-    result: bytes  # client.wire.encode_result(detection_to_dict(detection))
+    result: bytes  # detection_to_json(detection)
     timings: dict[str, float]  # the detector's (with total_ms), as in the result
     decode_ms: float
     frame_id: str
@@ -213,11 +214,11 @@ def _model_json(model: Any) -> dict[str, Any]:
 
 
 def _outcome(detection: Any, frame: Frame, decode_ms: float, overlay: bool) -> Outcome:
-    from service.core.results import detection_to_dict
+    from service.core.results import detection_to_json
 
     png = _overlay_png(detection, frame) if overlay else None
     return Outcome(
-        wire.encode_result(detection_to_dict(detection)),
+        detection_to_json(detection),
         dict(detection.timings),
         decode_ms,
         detection.frame_id,
