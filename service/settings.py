@@ -63,15 +63,17 @@ class Settings(BaseSettings):
     )
     workers: int = Field(2, ge=1, le=64, description="detection threads")
     # detect_processes, measured (bench/bench_zenoh.py --seconds 30 --throughput-seconds 15
-    # [--processes 2], 2 vCPUs otherwise idle, office1 640x480 with colour, 2 threads):
+    # [--processes 2], 2 vCPUs otherwise idle, office1 640x480 with colour, 2 threads; this
+    # round, after service.memory and detection_to_json, one run each way back to back):
     #   N  Zenoh p50 / p99 at 30 fps   4 robots closed loop   tree RSS (PSS) at the end
-    #   0  19.1 / 38.8 ms               64 results/s           194 MB (141)
-    #   2  17.4 / 36.9 ms               98 results/s           436 MB (295)
-    # (bench/bench_http.py raw wire p50: 16.7 ms with N = 0, 19.0 ms with N = 2: one request at a
-    # time gains nothing and pays the pipe.)  Two processes give 1.5x the frames/s, but each
-    # worker holds its own interpreter, OpenCV and colour table (~105 MB RSS), so the tree breaks
-    # the RSS <= 250 MB target, the one target the threads meet, while still missing 120/s and
-    # 8 ms.  Default: 0; use --processes 2 where memory allows and throughput matters.
+    #   0  19.7 / 28.3 ms               64 results/s           203 MB (151)
+    #   2  20.9 / 35.1 ms              101 results/s           466 MB (326)
+    # (bench/bench_http.py raw wire p50, previous round: 16.7 ms with N = 0, 19.0 ms with N = 2:
+    # one request at a time gains nothing and pays the pipe.)  Two processes give 1.5x the
+    # frames/s, but each worker holds its own interpreter, OpenCV, models and heap pad (~145 MB
+    # RSS), so the tree breaks the RSS <= 250 MB target, the one target the threads meet, while
+    # still missing 120/s and 8 ms.  Default: 0; use --processes 2 where memory allows and
+    # throughput matters.
     detect_processes: int = Field(
         DEFAULT_DETECT_PROCESSES,
         ge=0,
