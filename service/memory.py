@@ -11,7 +11,7 @@ Freed heap
 One detection allocates tens of megabytes of short-lived numpy arrays (a 640x480 float32 array
 is 1.2 MB).  When they are freed, glibc's malloc gives the free top of the heap back to the
 kernel (once it exceeds ``M_TRIM_THRESHOLD``), and the next frame faults the same pages in
-again: about 2700 minor page faults per office1 frame in the service (the faults figure of
+again: 2350-2770 minor page faults per office1 frame in the service (the faults figure of
 ``bench/bench_zenoh.py``, which reads them from ``/proc``).
 
 ``M_TOP_PAD`` keeps that much free memory at the top of each heap instead.  Measured with

@@ -120,7 +120,7 @@ def detection_to_json(detection: Detection) -> bytes:
     as ``client.wire.encode_result`` of it, but each domain's ``contour`` formatted straight
     from its array.
 
-    Through nested lists and ``json.dumps`` the contours were most of the cost: 2.0 ms for
+    Through nested lists and ``json.dumps`` the contours were most of the cost: 2.0-2.6 ms for
     office1's 9 domains (4000 contour points, 40 kB), of which 0.5 ms were garbage collections
     set off by the 8000 small lists; this takes 0.8 ms (``tests/test_results.py`` checks the
     text is the same).
