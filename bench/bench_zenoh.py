@@ -310,7 +310,12 @@ def main() -> None:
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--throughput-seconds", type=float, default=20.0)
     parser.add_argument("--robots", type=int, default=4, help="robots in the throughput run")
-    parser.add_argument("--workers", type=int, default=2, help="service worker threads")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        help="service worker threads (0: as the service does, one per process, at least one)",
+    )
     parser.add_argument(
         "--processes", type=int, default=0, help="detection worker processes (0: detect in the threads)"
     )
@@ -323,6 +328,7 @@ def main() -> None:
     )
     parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    args.workers = args.workers or max(1, args.processes)  # as service.settings.Settings does
     if args.serve:
         serve(args.serve, args.workers, args.null, args.processes, args.heap_pad)
         return

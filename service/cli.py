@@ -270,7 +270,9 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
     limits.add_argument("--max-body-bytes", type=int, help="largest HTTP body (default 16 MiB)")
     limits.add_argument("--max-frame-pixels", type=int, help="largest H*W of a frame (default 4096*4096)")
     limits.add_argument("--body-timeout", type=float, help="seconds to wait for a request body (default 30)")
-    limits.add_argument("--workers", type=int, help="detection threads (default 2)")
+    limits.add_argument(
+        "--workers", type=int, help="detection threads (default 0: one, or one per detection process)"
+    )
     limits.add_argument(
         "--processes",
         type=int,

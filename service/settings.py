@@ -61,7 +61,16 @@ class Settings(BaseSettings):
     body_timeout_s: float = Field(
         30.0, gt=0, le=600, description="longest wait for a request body (a stalled client holds a place)"
     )
-    workers: int = Field(2, ge=1, le=64, description="detection threads")
+    # workers, measured (bench/bench_zenoh.py --seconds 15 --throughput-seconds 15 --workers W,
+    # two runs each way, alternating, office1 with colour, detection in the threads): with W = 1
+    # against W = 2, 4 robots closed loop 67.8 / 78.4 against 70.0 / 69.5 results/s, service
+    # CPU per result 15.0 / 12.9 against 18.1 / 18.3 ms, RSS 190 against 204 MB, p50 at 30 fps
+    # 18.0 / 15.7 against 19.1 / 17.8 ms.  A second detection thread adds no frames/s (the GIL)
+    # and costs a fifth more CPU, which a robot's other processes need.  Default (0): one
+    # thread, or one per detection process (those threads only wait on the processes' pipes).
+    workers: int = Field(
+        0, ge=0, le=64, description="detection threads (0: one, or one per detection process)"
+    )
     # detect_processes, measured (bench/bench_zenoh.py --seconds 30 --throughput-seconds 15
     # [--processes 2], 2 vCPUs otherwise idle, office1 640x480 with colour, 2 threads; this
     # round, after service.memory and detection_to_json, one run each way back to back):
@@ -143,6 +152,12 @@ class Settings(BaseSettings):
                 f"key prefix must not contain Zenoh wildcards or {''.join(bad)!r}, got {value!r}"
             )
         return value
+
+    @model_validator(mode="after")
+    def _default_workers(self) -> Settings:
+        if self.workers == 0:
+            self.workers = max(1, self.detect_processes)
+        return self
 
     @model_validator(mode="after")
     def _check_files(self) -> Settings:

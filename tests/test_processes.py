@@ -483,3 +483,17 @@ def test_processes_setting_and_flag() -> None:
     assert Settings(detect_processes=3).detect_processes == 3
     with pytest.raises(ValueError, match="detect_processes"):
         Settings(detect_processes=-1)
+
+
+def test_detection_threads_default_to_one_per_process(monkeypatch: pytest.MonkeyPatch) -> None:
+    # One thread when detecting in the threads (a second adds CPU, not frames/s); one per
+    # detection process otherwise, or some processes would never get a frame.
+    monkeypatch.delenv("FCM_PEOPLE_WORKERS", raising=False)
+    monkeypatch.delenv("FCM_PEOPLE_DETECT_PROCESSES", raising=False)
+    assert Settings().workers == 1
+    assert Settings(detect_processes=3).workers == 3
+    assert Settings(detect_processes=3, workers=5).workers == 5
+    monkeypatch.setenv("FCM_PEOPLE_DETECT_PROCESSES", "2")
+    assert Settings().workers == 2
+    with pytest.raises(ValueError, match="max_inflight"):
+        Settings(detect_processes=9, max_inflight=8)
