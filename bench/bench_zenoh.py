@@ -385,14 +385,16 @@ def main() -> None:
     print(f"\n2. throughput, {args.robots} robots closed loop, {args.throughput_seconds:g} s")
     row("sustained results/s", tp["fps"], f">= {TARGETS['fps']:g}/s per 2-core instance", "/s")
     row("latency p50 under load", pct(tp["lat"], 50), "-")
-    # The robots run on the same 2 cores.  What the service itself uses per result bounds what
-    # 2 cores of its own could sustain: an upper bound, reached only if its work spread over
-    # both cores (one detection thread cannot; two contend for the GIL), not a measurement.
+    # The robots run on the same 2 cores.  With detection processes, what the service itself
+    # uses per result bounds what 2 cores of its own could sustain: an upper bound, reached
+    # only if its work spread evenly over both, not a measurement.  (Detecting in threads,
+    # the GIL keeps detection on about one core, so there is no such bound.)
     service_cpu_ms = (after[0] - between[0]) * 1000 / max(tp["results"], 1)
     row("service CPU per result (all its processes)", service_cpu_ms, "-")
     row("robots' CPU (this process) per result", own_cpu * 1000 / max(tp["results"], 1), "-")
-    bound = 2000 / max(service_cpu_ms, 1e-9)
-    row("2 cores / service CPU per result", bound, "upper bound, not measured", "/s")
+    if args.processes >= 2:
+        bound = 2000 / max(service_cpu_ms, 1e-9)
+        row("2 cores / service CPU per result", bound, "upper bound, not measured", "/s")
     print("\n3. service process memory")
     row("RSS after start", rss_idle[0], "-", "MB")
     row("RSS at the end", rss, f"<= {TARGETS['rss_mb']:g} MB", "MB")

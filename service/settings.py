@@ -72,11 +72,12 @@ class Settings(BaseSettings):
         0, ge=0, le=64, description="detection threads (0: one, or one per detection process)"
     )
     # detect_processes, measured (bench/bench_zenoh.py --seconds 30 --throughput-seconds 15
-    # [--processes 2], 2 vCPUs otherwise idle, office1 640x480 with colour, 2 threads; this
-    # round, after service.memory and detection_to_json, one run each way back to back):
-    #   N  Zenoh p50 / p99 at 30 fps   4 robots closed loop   tree RSS (PSS) at the end
-    #   0  19.7 / 28.3 ms               64 results/s           203 MB (151)
-    #   2  20.9 / 35.1 ms              101 results/s           466 MB (326)
+    # [--processes 2], 2 vCPUs otherwise idle, office1 640x480 with colour; this round, after
+    # service.memory and detection_to_json):
+    #   N  threads  Zenoh p50 / p99 at 30 fps   4 robots closed loop   tree RSS (PSS) at the end
+    #   0  2        19.7 / 28.3 ms               64 results/s           203 MB (151)
+    #   0  1        16.9 / 23.7 ms               75 results/s           188 MB (136)
+    #   2  2        20.4-20.9 / 34.2-35.1 ms     101-104 results/s      466-468 MB (326-328)
     # (bench/bench_http.py raw wire p50, previous round: 16.7 ms with N = 0, 19.0 ms with N = 2:
     # one request at a time gains nothing and pays the pipe.)  Two processes give 1.5x the
     # frames/s, but each worker holds its own interpreter, OpenCV, models and heap pad (~145 MB
