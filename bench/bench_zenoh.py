@@ -324,7 +324,8 @@ def main() -> None:
         "--no-heap-pad",
         dest="heap_pad",
         action="store_false",
-        help="serve with glibc's default trimming, not service.memory.keep_freed_heap (for the A/B)",
+        help="serve with glibc's default trimming, not service.memory.keep_freed_heap (for the A/B; "
+        "the service process only: detection processes keep their pad)",
     )
     parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()

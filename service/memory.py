@@ -25,8 +25,8 @@ runs each way, alternating, with the 32 MiB pad and without (a shared 2-core mac
 
 16 MiB left 1500 faults per result and 8 MiB 3560; 64 MiB was no faster than 32 MiB.
 Back-to-back calls (``bench/bench_core.py``) do not change: the cost is paid after idling.
-glibc only; elsewhere (musl, macOS) this does nothing.  An operator's own
-``MALLOC_TOP_PAD_`` wins.
+glibc only; elsewhere (musl, macOS, Windows) this does nothing.  An operator's own
+``MALLOC_TOP_PAD_`` (or ``GLIBC_TUNABLES=glibc.malloc.top_pad=...``) wins.
 
 Start-up objects
 ----------------
@@ -54,12 +54,14 @@ _M_TOP_PAD = -2  # glibc <malloc.h>
 
 def keep_freed_heap(pad_bytes: int = HEAP_TOP_PAD_BYTES) -> bool:
     """Ask glibc's malloc to keep ``pad_bytes`` free at the top of each heap (``mallopt
-    M_TOP_PAD``).  True when set; False without glibc or when ``MALLOC_TOP_PAD_`` is set."""
-    if "MALLOC_TOP_PAD_" in os.environ:
+    M_TOP_PAD``).  True when set; False without glibc (``CDLL(None)`` is a TypeError on
+    Windows) or when the operator set the pad (``MALLOC_TOP_PAD_``, or ``GLIBC_TUNABLES``'s
+    ``glibc.malloc.top_pad``)."""
+    if "MALLOC_TOP_PAD_" in os.environ or "glibc.malloc.top_pad" in os.environ.get("GLIBC_TUNABLES", ""):
         return False
     try:
         mallopt = ctypes.CDLL(None).mallopt
-    except (AttributeError, OSError):
+    except (AttributeError, OSError, TypeError):
         return False
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int

@@ -170,8 +170,8 @@ class Settings(BaseSettings):
             raise ValueError(f"zenoh_config: {self.zenoh_config} is not a file")
         if self.max_inflight < self.workers:
             raise ValueError(
-                f"max_inflight ({self.max_inflight}) must be at least workers ({self.workers}), "
-                "or some threads never get work"
+                f"max_inflight ({self.max_inflight}) must be at least workers ({self.workers}; by "
+                "default one per detection process), or some threads never get work"
             )
         return self
 

@@ -134,8 +134,8 @@ class ZenohOptions:
     config_file: Path | None = None
     config_overrides: Mapping[str, Any] = field(default_factory=dict)
     prefix: str = "fcm"
-    workers: int = 2
-    query_workers: int = 2
+    workers: int = 1  # as Settings.workers: a second detection thread adds CPU, not frames/s
+    query_workers: int = 1
     max_pending_queries: int = 4
     max_robots: int = 32
     max_frame_bytes: int = wire.DEFAULT_MAX_BYTES

@@ -26,8 +26,11 @@ def test_sets_the_pad_with_glibc() -> None:
     assert run(env) == "True"
 
 
-def test_an_operators_malloc_top_pad_wins() -> None:
-    assert run({**os.environ, "MALLOC_TOP_PAD_": "1048576"}) == "False"
+@pytest.mark.parametrize(
+    "setting", [("MALLOC_TOP_PAD_", "1048576"), ("GLIBC_TUNABLES", "glibc.malloc.top_pad=1048576")]
+)
+def test_an_operators_own_pad_wins(setting: tuple[str, str]) -> None:
+    assert run({**os.environ, setting[0]: setting[1]}) == "False"
 
 
 LIFESPAN = """

@@ -20,7 +20,8 @@ __all__ = ["DomainStats", "domain_stats", "size_gate"]
 
 @dataclass(frozen=True, eq=False)
 class DomainStats:
-    """Measurements of the candidate domains (those with at least ``min_pixels`` pixels).
+    """Measurements of the candidate domains: those with at least ``min_pixels`` pixels and not
+    provably too tall or too wide for the gate (see :func:`domain_stats`).
 
     ``domain`` holds their labels; every other array is parallel to it.  ``box`` is int
     ``(n, 4)`` ``[x0, y0, x1, y1]`` inclusive pixel bounds; heights and widths are the min/max
