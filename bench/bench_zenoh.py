@@ -6,6 +6,7 @@ and a robot peer here.  Prints figures beside the targets; never asserts.
     python bench/bench_zenoh.py                 # 60 s at 30 fps, then the throughput run
     python bench/bench_zenoh.py --seconds 10 --robots 4 --workers 2
     python bench/bench_zenoh.py --processes 2    # detection in 2 worker processes
+    python bench/bench_zenoh.py --scenes         # office1 and the real scenes of ../shared/data in turn
 
 Phases
 ------
@@ -55,6 +56,14 @@ def office_frame() -> Frame:
         FIXTURES / "office1_rgb.png",
         intrinsics=Intrinsics(525.0, 525.0, 320.0, 240.0),
     )
+
+
+def data_scenes() -> list[Frame]:
+    """The 640x480 real scenes of ``../shared/data`` (UvA, PCL), for ``--scenes``."""
+    from service.datasets import data_root, depth_scenes
+
+    frames = [scene.load() for scene in depth_scenes(data_root())]
+    return [f for f in frames if f.shape == (480, 640)]
 
 
 def encode(frame: Frame, frame_id: str) -> bytes:
@@ -232,13 +241,15 @@ class Robot:
         self.publisher.put(payload)
 
 
-def latency_run(endpoint: str, frame: Frame, fps: float, seconds: float, warmup: int = 10) -> dict[str, Any]:
+def latency_run(
+    endpoint: str, frames: list[Frame], fps: float, seconds: float, warmup: int = 10
+) -> dict[str, Any]:
     conf = zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)
     with zenoh.open(conf) as session:
         robot = Robot(session, "lat")
         for i in range(warmup):  # shared-memory pool and first-call costs
             robot.arrived.clear()
-            robot.put(encode(frame, f"warm-{i}"), f"warm-{i}")
+            robot.put(encode(frames[i % len(frames)], f"warm-{i}"), f"warm-{i}")
             robot.arrived.wait(5)
         with robot.lock:
             robot.latencies.clear()
@@ -253,7 +264,7 @@ def latency_run(endpoint: str, frame: Frame, fps: float, seconds: float, warmup:
             if delay > 0:
                 time.sleep(delay)  # pacing the sender, not synchronising a test
             frame_id = f"f{i}"
-            robot.put(encode(frame, frame_id), frame_id)
+            robot.put(encode(frames[i % len(frames)], frame_id), frame_id)
         deadline = time.perf_counter() + 5
         while time.perf_counter() < deadline:
             with robot.lock:
@@ -268,7 +279,7 @@ def latency_run(endpoint: str, frame: Frame, fps: float, seconds: float, warmup:
     return {"sent": n, "results": len(lat), "dropped": lost, "lat": lat, "det": det}
 
 
-def throughput_run(endpoint: str, frame: Frame, robots: int, seconds: float) -> dict[str, Any]:
+def throughput_run(endpoint: str, frames: list[Frame], robots: int, seconds: float) -> dict[str, Any]:
     conf = zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)
     stop = threading.Event()
     counts = [0] * robots
@@ -280,7 +291,7 @@ def throughput_run(endpoint: str, frame: Frame, robots: int, seconds: float) -> 
             while not stop.is_set():
                 robot.arrived.clear()
                 frame_id = f"{robot.name}-{seq}"
-                robot.put(encode(frame, frame_id), frame_id)
+                robot.put(encode(frames[(seq + index) % len(frames)], frame_id), frame_id)
                 if robot.arrived.wait(10):
                     counts[index] += 1
                 seq += 1
@@ -327,6 +338,12 @@ def main() -> None:
         help="serve with glibc's default trimming, not service.memory.keep_freed_heap (for the A/B; "
         "the service process only: detection processes keep their pad)",
     )
+    parser.add_argument(
+        "--scenes",
+        action="store_true",
+        help="cycle office1 and the 640x480 real scenes of ../shared/data (UvA, PCL; depth only) "
+        "instead of office1 alone",
+    )
     parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     args.workers = args.workers or max(1, args.processes)  # as service.settings.Settings does
@@ -334,9 +351,15 @@ def main() -> None:
         serve(args.serve, args.workers, args.null, args.processes, args.heap_pad)
         return
 
-    frame = office_frame()
-    size = len(encode(frame, "f0"))
-    print(f"frame: office1 {frame.shape[1]}x{frame.shape[0]} depth + colour, {size / 1e6:.2f} MB on the wire")
+    frames = [office_frame()]
+    size = len(encode(frames[0], "f0"))
+    print(f"frame: office1 640x480 depth + colour, {size / 1e6:.2f} MB on the wire")
+    if args.scenes:
+        try:
+            frames += data_scenes()
+        except FileNotFoundError as exc:
+            parser.error(f"--scenes needs ../shared/data: {exc}")
+        print(f"  cycling with {len(frames) - 1} real 640x480 scenes of ../shared/data, in turn")
     print(
         f"host: {os.cpu_count()} CPUs; service: {args.workers} workers, {args.processes} detection "
         "processes, peer mode, loopback TCP + shm"
@@ -346,7 +369,7 @@ def main() -> None:
     service = Service(args.workers, null=True, heap_pad=args.heap_pad)
     try:
         null_before = tree_usage(service.proc.pid)
-        null = latency_run(service.endpoint, frame, args.fps, null_seconds)
+        null = latency_run(service.endpoint, frames, args.fps, null_seconds)
         null_cpu_ms = (tree_usage(service.proc.pid)[0] - null_before[0]) * 1000 / max(null["results"], 1)
     finally:
         service.close()
@@ -356,9 +379,9 @@ def main() -> None:
         rss_idle = rss_mb(service.proc.pid)
         tree_idle = tree_rss_mb(service.proc.pid)
         before = tree_usage(service.proc.pid)
-        real = latency_run(service.endpoint, frame, args.fps, args.seconds)
+        real = latency_run(service.endpoint, frames, args.fps, args.seconds)
         between, own_cpu = tree_usage(service.proc.pid), time.process_time()
-        tp = throughput_run(service.endpoint, frame, args.robots, args.throughput_seconds)
+        tp = throughput_run(service.endpoint, frames, args.robots, args.throughput_seconds)
         after, own_cpu = tree_usage(service.proc.pid), time.process_time() - own_cpu
         rss, hwm = rss_mb(service.proc.pid)
         tree = tree_rss_mb(service.proc.pid)
