@@ -10,7 +10,8 @@ and a robot peer here.  Prints figures beside the targets; never asserts.
 
 Phases
 ------
-1. latency: one robot publishes the office1 frame (640x480 depth + colour, ~1.5 MB) at
+1. latency: one robot publishes the office1 frame (640x480 depth + colour, ~1.5 MB; with
+   ``--scenes``, office1 and the real scenes of ``../shared/data`` in turn) at
    ``--fps`` for ``--seconds``; frame -> result latency p50/p99 over the results that came
    back (frames replaced by a newer one before processing are counted as dropped).  The same
    run with a null detector (returns no domains at once) gives the front end's own share.
@@ -59,7 +60,8 @@ def office_frame() -> Frame:
 
 
 def data_scenes() -> list[Frame]:
-    """The 640x480 real scenes of ``../shared/data`` (UvA, PCL), for ``--scenes``."""
+    """The 640x480 real scenes of ``../shared/data`` (MOSD, UvA, Open3D, PCL; some with colour),
+    for ``--scenes``: read here, never copied."""
     from service.datasets import data_root, depth_scenes
 
     frames = [scene.load() for scene in depth_scenes(data_root())]
@@ -341,7 +343,7 @@ def main() -> None:
     parser.add_argument(
         "--scenes",
         action="store_true",
-        help="cycle office1 and the 640x480 real scenes of ../shared/data (UvA, PCL; depth only) "
+        help="cycle office1 and the 640x480 real scenes of ../shared/data (MOSD, UvA, Open3D, PCL) "
         "instead of office1 alone",
     )
     parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
