@@ -59,6 +59,23 @@ def zenoh_config_file(folder: Path) -> Path:
     return path
 
 
+def peer_settings(models_dir: Path, endpoint: str, folder: Path, **overrides: Any) -> Any:
+    """``Settings`` of a service with its models in ``models_dir``, in Zenoh peer mode listening
+    on ``endpoint`` without scouting (its configuration file written to ``folder``), with two
+    detection threads and 8 frames kept for enrolment by reference; ``overrides`` win."""
+    from service.settings import Settings
+
+    fields: dict[str, Any] = {
+        "models_dir": models_dir,
+        "workers": 2,
+        "zenoh_mode": "peer",
+        "zenoh_listen": [endpoint],
+        "zenoh_config": zenoh_config_file(folder),
+        "enrol_cache_frames": 8,
+    }
+    return Settings(**{**fields, **overrides})
+
+
 def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     """``fcm-people ARGS...`` as a subprocess (``python -m service.cli``), its output captured."""
     return subprocess.run(

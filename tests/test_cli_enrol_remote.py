@@ -21,8 +21,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
+import fixture_frames
 import numpy as np
-import person_frames
 import pytest
 from servers import ServeProcess, copy_models, free_port, run_cli, zenoh_config_file
 
@@ -95,13 +95,13 @@ def zenoh_args(endpoint: str, zenoh_conf: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def person() -> CapturedFrame:
-    return person_frames.person_frame()
+    return fixture_frames.person_frame()
 
 
 @pytest.fixture(scope="module")
 def person_mask() -> np.ndarray:
     """The person domain's exact pixels (domain 0, the one human of the frame)."""
-    return person_frames.person_mask()
+    return fixture_frames.person_mask()
 
 
 def painted(

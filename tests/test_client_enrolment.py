@@ -21,11 +21,11 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import fixture_frames
 import httpx
 import numpy as np
-import person_frames
 import pytest
-from servers import ThreadServer, copy_models, free_port, zenoh_config_file
+from servers import ThreadServer, copy_models, free_port, peer_settings
 
 from client.capture import CapturedFrame
 from client.enrolment import encode_enrolment, enrol_examples, reference_body
@@ -63,17 +63,8 @@ def server(
     models_dir: Path, endpoint: str, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[ThreadServer]:
     from service.app import create_app
-    from service.settings import Settings
 
-    config = zenoh_config_file(tmp_path_factory.mktemp("zenoh"))
-    settings = Settings(
-        models_dir=models_dir,
-        workers=2,
-        zenoh_mode="peer",
-        zenoh_listen=[endpoint],
-        zenoh_config=config,
-        enrol_cache_frames=8,
-    )
+    settings = peer_settings(models_dir, endpoint, tmp_path_factory.mktemp("zenoh"))
     with ThreadServer(create_app(settings)) as served:
         yield served
 
@@ -116,13 +107,13 @@ def clients(http: HttpClient, sender: ZenohSender) -> Iterator[tuple[HttpClient,
 
 @pytest.fixture(scope="module")
 def person() -> CapturedFrame:
-    return person_frames.person_frame()
+    return fixture_frames.person_frame()
 
 
 @pytest.fixture(scope="module")
 def person_mask() -> np.ndarray:
     """The person domain's exact pixels (domain 0, the one human of the frame)."""
-    return person_frames.person_mask()
+    return fixture_frames.person_mask()
 
 
 @pytest.fixture(scope="module")

@@ -23,12 +23,13 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from servers import ThreadServer, copy_models, free_port, zenoh_config_file
+from fixture_frames import office_frame
+from servers import ThreadServer, copy_models, free_port, peer_settings
 
 from client import wire
 from service.app import create_app
-from service.core.frame import Frame, FrameError, Intrinsics
-from service.core.io import frame_from_files, frame_from_pcd
+from service.core.frame import Frame, FrameError
+from service.core.io import frame_from_pcd
 from service.frames import frame_from_upload, frame_to_wire
 from service.processes import run_detection
 from service.recent import RecentFrames
@@ -69,16 +70,7 @@ def endpoint() -> str:
 def server(
     models_dir: Path, endpoint: str, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[ThreadServer]:
-    config = zenoh_config_file(tmp_path_factory.mktemp("zenoh"))
-    settings = Settings(
-        models_dir=models_dir,
-        detect_processes=2,
-        workers=2,
-        zenoh_mode="peer",
-        zenoh_listen=[endpoint],
-        zenoh_config=config,
-        enrol_cache_frames=8,
-    )
+    settings = peer_settings(models_dir, endpoint, tmp_path_factory.mktemp("zenoh"), detect_processes=2)
     with ThreadServer(create_app(settings)) as served:
         yield served
 
@@ -102,12 +94,7 @@ def session(server: ThreadServer, endpoint: str) -> Iterator[Any]:
 
 @pytest.fixture(scope="module")
 def office() -> Frame:
-    return frame_from_files(
-        FIXTURES / "office1_depth_mm.png",
-        FIXTURES / "office1_rgb.png",
-        intrinsics=Intrinsics(525.0, 525.0, 320.0, 240.0),
-        frame_id="office1",
-    )
+    return office_frame("office1")
 
 
 @pytest.fixture(scope="module")

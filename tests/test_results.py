@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixture_frames import office_frame
 
 from client import wire
-from service.core.frame import Intrinsics
-from service.core.io import frame_from_files, frame_from_pcd
+from service.core.io import frame_from_pcd
 from service.core.loading import load_detector
 from service.core.results import Detection, Domain, TargetMatch, detection_to_dict, detection_to_json
 
@@ -25,11 +25,7 @@ def test_real_detections(fixture: str) -> None:
     if fixture == "person.pcd":
         frame = frame_from_pcd(FIXTURES / "person.pcd")
     else:
-        frame = frame_from_files(
-            FIXTURES / "office1_depth_mm.png",
-            FIXTURES / "office1_rgb.png",
-            intrinsics=Intrinsics(525.0, 525.0, 320.0, 240.0),
-        )
+        frame = office_frame()
     detection = load_detector().detect(frame)
     assert detection.domains
     same_text(detection)

@@ -25,11 +25,12 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
+from fixture_frames import office_frame
 
 from client import wire
 from service.core.detector import Detector
-from service.core.frame import Frame, Intrinsics
-from service.core.io import frame_from_files, frame_from_pcd
+from service.core.frame import Frame
+from service.core.io import frame_from_pcd
 from service.core.loading import load_detector
 from service.core.results import Detection, detection_to_dict
 from service.metrics import ServiceMetrics
@@ -194,12 +195,7 @@ def detector() -> Detector:
 
 @pytest.fixture(scope="module")
 def office() -> Frame:
-    return frame_from_files(
-        FIXTURES / "office1_depth_mm.png",
-        FIXTURES / "office1_rgb.png",
-        intrinsics=Intrinsics(525.0, 525.0, 320.0, 240.0),
-        frame_id="office1",
-    )
+    return office_frame("office1")
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,6 @@
-"""The real person of ``tests/fixtures/person.pcd`` as the client reads it, and its domain's mask:
-the frames the client-side enrolment tests paint clothes on."""
+"""The fixtures' real frames as the tests read them: office1 through the service's reader, and
+the person of ``tests/fixtures/person.pcd`` as the client reads it, with its domain's mask (the
+frames the client-side enrolment tests paint clothes on)."""
 
 from __future__ import annotations
 
@@ -9,11 +10,26 @@ from pathlib import Path
 import numpy as np
 
 from client.capture import CapturedFrame, PcdSource
+from service.core.frame import Frame, Intrinsics
 
 REPO = Path(__file__).resolve().parents[1]
-PCD = REPO / "tests" / "fixtures" / "person.pcd"
+FIXTURES = REPO / "tests" / "fixtures"
+PCD = FIXTURES / "person.pcd"
+OFFICE_INTRINSICS = Intrinsics(525.0, 525.0, 320.0, 240.0)  # the Freiburg Kinect's
 
-__all__ = ["PCD", "person_frame", "person_mask"]
+__all__ = ["OFFICE_INTRINSICS", "PCD", "office_frame", "person_frame", "person_mask"]
+
+
+def office_frame(frame_id: str = "") -> Frame:
+    """``tests/fixtures/office1``: 640x480 depth and registered colour, through the service's reader."""
+    from service.core.io import frame_from_files
+
+    return frame_from_files(
+        FIXTURES / "office1_depth_mm.png",
+        FIXTURES / "office1_rgb.png",
+        intrinsics=OFFICE_INTRINSICS,
+        frame_id=frame_id,
+    )
 
 
 @lru_cache(maxsize=1)
