@@ -58,6 +58,10 @@ __all__ = [
     "mosd_object_silhouettes",
     "mpeg7_silhouettes",
     "pennfudan_silhouettes",
+    "skeltrack_scenes",
+    "uc3m_depth_mm",
+    "uc3m_scenes",
+    "uc3m_user_masks",
 ]
 
 ENV_VAR = "FCM_PEOPLE_DATA"
@@ -349,6 +353,7 @@ class DepthScene:
     synthetic: bool = False
     sensor: str = ""
     path: Path = Path()
+    person_masks: Callable[[], list[np.ndarray]] | None = field(default=None, repr=False, compare=False)
 
     def load(self) -> Frame:
         """Read the frame (``frame_id`` = ``name``)."""
@@ -567,4 +572,101 @@ def depth_scenes(
         shippable=False,
         sensor="Kinect v1 raw disparity (real; colour not registered, left out)",
     )
+    return scenes
+
+
+UC3M = "LGPL-3.0 (package.xml of UC3MSocialRobots/vision_utils_tests); identifiable people: never ship"
+SKELTRACK = "LGPL-3.0 (Skeltrack's COPYING)"
+KINECT_V1 = Intrinsics(525.0, 525.0, 319.5, 239.5)  # the uc3m and skeltrack MANIFESTs
+
+
+def uc3m_depth_mm(depth_path: PathLike) -> np.ndarray:
+    """A uc3m ``*_depth.png`` (8-bit quantised) as uint16 millimetres.
+
+    Its ``*_depth_params.yaml`` (OpenCV FileStorage) holds ``alpha`` and ``beta``: metres =
+    ``(v - beta) / alpha``, and ``v = 0`` means no reading (the MANIFEST's rule).  Some files load
+    as three channels: channel 0 is the value.
+    """
+    depth_path = Path(depth_path)
+    image = _read_gray(depth_path)
+    value = (image[..., 0] if image.ndim == 3 else image).astype(np.float64)
+    params = cv2.FileStorage(
+        str(depth_path.with_name(depth_path.name.replace("_depth.png", "_depth_params.yaml"))),
+        cv2.FILE_STORAGE_READ,
+    )
+    try:
+        alpha, beta = params.getNode("alpha").real(), params.getNode("beta").real()
+    finally:
+        params.release()
+    if not alpha > 0:
+        raise FrameError(f"{depth_path}: depth_params alpha must be positive, got {alpha}")
+    return _to_mm((value - beta) / alpha, value > 0)
+
+
+def uc3m_user_masks(mask_path: PathLike) -> list[np.ndarray]:
+    """The NiTE person masks of a uc3m ``*_user_mask.png``, one bool (H, W) array per person
+    (label order; 3-channel files are 0/255 and hold one person)."""
+    image = _read_gray(Path(mask_path))
+    labels = image[..., 0] if image.ndim == 3 else image
+    return [labels == k for k in np.unique(labels) if k != 0]
+
+
+def _uc3m_frame(prefix: Path, frame_id: str) -> Frame:
+    rgb = prefix.with_name(prefix.name + "_rgb.png")
+    return _mm_frame(
+        uc3m_depth_mm(prefix.with_name(prefix.name + "_depth.png")),
+        rgb if rgb.exists() else None,
+        KINECT_V1,
+        frame_id,
+    )
+
+
+def uc3m_scenes(root: PathLike) -> list[DepthScene]:
+    """The uc3m_people_rgbd frames (``uc3m:depth/<name>``, ``uc3m:breast/<time>``), sorted.
+
+    Registered colour where there is an ``_rgb.png``; Kinect v1 intrinsics (525, 525, 319.5,
+    239.5).  ``person_masks`` reads the NiTE masks.  ``has_people`` is True when the mask file
+    holds a person; ``depth/inside1`` has a seated man but an empty mask (label him elsewhere),
+    so it is listed with ``has_people`` False and must not be read as a negative.
+    """
+    folder = _require_dir(Path(root) / "uc3m_people_rgbd", "uc3m_people_rgbd")
+    scenes = []
+    for depth_path in sorted(folder.glob("*/*_depth.png")):
+        prefix = depth_path.with_name(depth_path.name.removesuffix("_depth.png"))
+        name = f"uc3m:{prefix.parent.name}/{prefix.name}"
+        mask_path = prefix.with_name(prefix.name + "_user_mask.png")
+        masks = partial(uc3m_user_masks, mask_path) if mask_path.exists() else None
+        scenes.append(
+            DepthScene(
+                name=name,
+                loader=partial(_uc3m_frame, prefix, name),
+                has_people=masks is not None and bool(masks()),
+                licence=UC3M,
+                shippable=False,
+                sensor="Kinect v1 / OpenNI, 8-bit quantised depth",
+                path=depth_path,
+                person_masks=masks,
+            )
+        )
+    return scenes
+
+
+def skeltrack_scenes(root: PathLike) -> list[DepthScene]:
+    """The 12 skeltrack_depth frames (``skeltrack:<number>``): close upper bodies, background
+    already cut away (not negatives), no labels; Kinect v1 intrinsics."""
+    folder = _require_dir(Path(root) / "skeltrack_depth" / "frames", "skeltrack_depth")
+    scenes = []
+    for depth_path in sorted(folder.glob("depth-data-*_depth_mm.png")):
+        name = "skeltrack:" + depth_path.name.removeprefix("depth-data-").removesuffix("_depth_mm.png")
+        scenes.append(
+            DepthScene(
+                name=name,
+                loader=partial(frame_from_files, depth_path, intrinsics=KINECT_V1, frame_id=name),
+                has_people=True,
+                licence=SKELTRACK,
+                shippable=False,
+                sensor="Kinect v1, background removed by the recording",
+                path=depth_path,
+            )
+        )
     return scenes
