@@ -60,7 +60,7 @@ def test_result_fields_and_json(detector: Detector, person_frame: Frame) -> None
     data = json.loads(json.dumps(detection_to_dict(detection)))
     assert set(data) == {"frame_id", "domains", "timings"}
     assert data["frame_id"] == "person.pcd"
-    stages = {"backproject_ms", "floor_ms", "labelling_ms", "gating_ms", "descriptors_ms", "shape_fcm_ms"}
+    stages = {"labelling_ms", "gating_ms", "descriptors_ms", "shape_fcm_ms"}
     assert stages <= set(data["timings"])
     assert data["timings"]["total_ms"] == pytest.approx(
         sum(v for k, v in data["timings"].items() if k != "total_ms"), abs=1e-3

@@ -1,4 +1,4 @@
-"""Size gating (§2.1): setting aside the domains provably too tall or too wide changes nothing."""
+"""Size gating (§2.1) on the kernel's statistics: the domains whose pixel-wise extents fit."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ import pytest
 
 from service.core.backproject import backproject
 from service.core.config import DetectorConfig
-from service.core.floor import height_and_width_axes
 from service.core.frame import Intrinsics
-from service.core.gating import domain_stats, size_gate
+from service.core.gating import size_gate
 from service.core.labelling import label_domains
 
 
@@ -35,32 +34,42 @@ def boxes_scene(seed: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed", range(12))
-def test_setting_aside_too_large_domains_keeps_the_gate(seed: int) -> None:
+def test_gate_keeps_the_domains_whose_pixel_extents_fit(seed: int) -> None:
     config = dataclasses.replace(DetectorConfig(), min_pixels=10)
-    points = backproject(boxes_scene(seed), Intrinsics(150.0, 150.0, 50.2, 59.7))
-    height, across = height_and_width_axes(points, None)
-    labelling = label_domains(points, points.valid, config.neighbour_distance_mm)
-    every = domain_stats(labelling, height, across, min_pixels=config.min_pixels)
-    bounded = domain_stats(
-        labelling,
-        height,
-        across,
-        min_pixels=config.min_pixels,
-        max_height_m=config.max_height_m,
-        max_width_m=config.max_width_m,
-    )
-    # Only domains that are really too tall or too wide were set aside ...
-    set_aside = ~np.isin(every.domain, bounded.domain)
-    assert ((every.height_m > config.max_height_m) | (every.width_m > config.max_width_m))[set_aside].all()
-    # ... and the scenes do exercise it.
-    assert set_aside.any()
-    # The gate keeps the same domains, with the same measurements.
-    shape = labelling.shape
-    kept_every = every.domain[size_gate(every, config, shape)]
-    kept_bounded_index = size_gate(bounded, config, shape)
-    np.testing.assert_array_equal(bounded.domain[kept_bounded_index], kept_every)
-    position = np.searchsorted(every.domain, bounded.domain)
-    np.testing.assert_array_equal(every.domain[position], bounded.domain)
-    for name in ("pixel_count", "box", "height_min", "height_max", "width_min", "width_max"):
-        np.testing.assert_array_equal(getattr(bounded, name), getattr(every, name)[position], err_msg=name)
-    np.testing.assert_array_equal(bounded.runs.pixel_counts(), bounded.pixel_count)
+    depth = boxes_scene(seed)
+    intrinsics = Intrinsics(150.0, 150.0, 50.2, 59.7)
+    labelling = label_domains(depth, intrinsics)
+    points = backproject(depth, intrinsics)
+    gated = size_gate(labelling.stats, config, labelling.shape)
+    expected = []
+    rows, cols = labelling.shape
+    for domain in range(labelling.n_domains):
+        inside = labelling.labels == domain
+        r, c = np.nonzero(inside)
+        tall = (float((-points.y[inside]).max()) - float((-points.y[inside]).min())) / 1000.0
+        wide = (float(points.x[inside].max()) - float(points.x[inside].min())) / 1000.0
+        cut_vertically = r.min() <= config.border_px or r.max() >= rows - 1 - config.border_px
+        cut_sideways = c.min() <= config.border_px or c.max() >= cols - 1 - config.border_px
+        min_tall = config.min_height_when_cut_m if cut_vertically else config.min_height_m
+        min_wide = config.min_width_when_cut_m if cut_sideways else config.min_width_m
+        if (
+            len(r) >= config.min_pixels
+            and min_tall <= tall <= config.max_height_m
+            and min_wide <= wide <= config.max_width_m
+        ):
+            expected.append((-len(r), domain))
+    # largest first, ties in label order
+    assert [domain for _, domain in sorted(expected)] == gated.tolist()
+
+
+def test_scenes_exercise_every_rule() -> None:
+    config = DetectorConfig()
+    reasons = set()
+    for seed in range(12):
+        labelling = label_domains(boxes_scene(seed), Intrinsics(150.0, 150.0, 50.2, 59.7))
+        stats = labelling.stats
+        big = stats.pixel_count >= config.min_pixels
+        reasons |= {"too tall"} if (big & (stats.height_m > config.max_height_m)).any() else set()
+        reasons |= {"too wide"} if (big & (stats.width_m > config.max_width_m)).any() else set()
+        reasons |= {"gated"} if len(size_gate(stats, config, labelling.shape)) else set()
+    assert reasons == {"too tall", "too wide", "gated"}

@@ -1,7 +1,7 @@
 """The detector: one frame in, every gated domain with its memberships out (paper Fig. 7).
 
-Stages, each timed: back-projection -> floor removal (§2.1) -> 50 mm labelling (§2.1) ->
-size gating (§2.1) -> upper half, dilation and outline (§2.2, §5.2) -> P-type Fourier
+Stages, each timed: back-projection, floor removal and 50 mm labelling in one compiled pass
+(§2.1) -> size gating (§2.1) -> upper half, dilation and outline (§2.2, §5.2) -> P-type Fourier
 descriptors (§2.2) -> shape FCM membership (§3.3) -> fuzzy colour histogram (§4.1) and target
 FCM memberships (§5.2), one per loaded target, the latter only for domains judged human.
 
@@ -26,15 +26,13 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .backproject import PointGrid, backproject
 from .colour import build_membership_lut, fuzzy_colour_histogram
 from .config import DetectorConfig
 from .contour import outer_contour
 from .features import domain_shape_features
-from .floor import height_and_width_axes, remove_floor
 from .frame import Frame, FrameError
-from .gating import DomainStats, domain_stats, size_gate
-from .labelling import Labelling, Runs, label_domains
+from .gating import size_gate
+from .labelling import DomainStats, Labelling, label_domains
 from .models import (
     SHAPE_FORMAT,
     TARGET_FORMAT,
@@ -66,17 +64,20 @@ def colour_lut(m: float) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Segmentation:
-    """A frame cut into domains (§2.1): the points, the up-axis heights, the labelling, the
-    measurements of the candidate domains and the indices (into ``stats``) of those that pass
-    the size gate.  The methods take such an index."""
+    """A frame cut into domains (§2.1): the labelling (labels, heights, every domain's
+    measurements) and the indices (into ``stats``) of the domains that pass the size gate,
+    largest first.  The methods take such an index."""
 
-    points: PointGrid
-    height: np.ndarray
     labelling: Labelling
-    stats: DomainStats
     gated: np.ndarray
-    gated_runs: Runs  # the runs of the gated domains, numbered in the order of ``gated``
-    gated_labels: np.ndarray  # int32 (H, W): 1 + position in ``gated``, 0 elsewhere
+
+    @property
+    def stats(self) -> DomainStats:
+        return self.labelling.stats
+
+    @property
+    def height(self) -> np.ndarray:
+        return self.labelling.height
 
     def box(self, index: int) -> tuple[int, int, int, int]:
         x0, y0, x1, y1 = (int(v) for v in self.stats.box[index])
@@ -84,11 +85,12 @@ class Segmentation:
 
     def domain_mask(self, index: int) -> np.ndarray:
         """Boolean mask of domain ``index`` inside its box."""
-        x0, y0, x1, y1 = self.box(index)
-        position = np.flatnonzero(self.gated == index)
-        if len(position):
-            return self.gated_labels[y0 : y1 + 1, x0 : x1 + 1] == position[0] + 1
-        return self.labelling.domain_mask(int(self.stats.domain[index]), (x0, y0, x1, y1))
+        return self.labelling.domain_mask(int(self.stats.domain[index]), self.box(index))
+
+    def centroid_m(self, index: int) -> tuple[float, float, float]:
+        """Mean camera-frame point of domain ``index``, metres (x right, y down, z forward)."""
+        x, y, z = (self.stats.point_sum[index] / int(self.stats.pixel_count[index]) / 1000.0).tolist()
+        return x, y, z
 
     def shape_features(
         self, index: int, mask: np.ndarray, config: DetectorConfig
@@ -120,48 +122,28 @@ def _stopwatch(timings: dict[str, float]) -> Callable[[str], None]:
 def segment_frame(
     frame: Frame, config: DetectorConfig, timings: dict[str, float] | None = None
 ) -> Segmentation:
-    """Back-projection, floor removal, labelling and size gating of one frame (§2.1)."""
+    """Back-projection, floor removal, labelling (one compiled pass, §2.1) and size gating."""
     if not isinstance(frame, Frame):
         raise FrameError(f"expected a Frame, got {type(frame).__name__}")
     timings = timings if timings is not None else {}
     lap = _stopwatch(timings)
-
-    points = backproject(frame.depth, frame.intrinsics, max_depth_mm=config.max_depth_mm)
-    if not points.valid.any():
+    labelling = label_domains(
+        frame.depth,
+        frame.intrinsics,
+        frame.floor,
+        max_distance_mm=config.neighbour_distance_mm,
+        max_depth_mm=config.max_depth_mm,
+        floor_tolerance_mm=config.floor_tolerance_mm,
+    )
+    if labelling.n_readings == 0:
         raise FrameError(
             f"depth has no reading between 1 and {config.max_depth_mm} mm (all zero or out of range): "
             "expected uint16 millimetres"
         )
-    lap("backproject_ms")
-    height, across = height_and_width_axes(points, frame.floor)
-    valid = points.valid
-    if frame.floor is not None:
-        valid = remove_floor(valid, height, config.floor_tolerance_mm)
-    lap("floor_ms")
-    labelling = label_domains(points, valid, config.neighbour_distance_mm)
     lap("labelling_ms")
-    stats = domain_stats(
-        labelling,
-        height,
-        across,
-        min_pixels=config.min_pixels,
-        max_height_m=config.max_height_m,
-        max_width_m=config.max_width_m,
-    )
-    gated = size_gate(stats, config, frame.shape)
-    gated_runs = stats.runs.subset(gated)
-    gated_labels = np.zeros(frame.shape[0] * frame.shape[1], dtype=np.int32)
-    gated_labels[gated_runs.pixels] = np.repeat(np.arange(1, len(gated) + 1), gated_runs.pixel_counts())
+    gated = size_gate(labelling.stats, config, frame.shape)
     lap("gating_ms")
-    return Segmentation(
-        points=points,
-        height=height,
-        labelling=labelling,
-        stats=stats,
-        gated=gated,
-        gated_runs=gated_runs,
-        gated_labels=gated_labels.reshape(frame.shape),
-    )
+    return Segmentation(labelling=labelling, gated=gated)
 
 
 @dataclass(frozen=True, eq=False)
@@ -301,24 +283,19 @@ class Detector:
                     matches[i][name] = TargetMatch(float(value), bool(value >= model.threshold))
         lap("colour_ms")
 
-        centroids = np.stack(
-            [seg.gated_runs.sum(a) for a in (seg.points.x, seg.points.y, seg.points.z)], axis=1
-        )
         domains = []
         for i, index in enumerate(indices):
             x0, y0, x1, y1 = boxes[i]
-            count = int(seg.stats.pixel_count[index])
-            cx, cy, cz = (centroids[i] / count / 1000.0).tolist()
             best = max(matches[i], key=lambda n: matches[i][n].membership) if matches[i] else None
             domains.append(
                 Domain(
                     id=i,
                     box=boxes[i],
                     contour=outer_contour(masks[i], simplify=True) + np.array([x0, y0], dtype=np.int32),
-                    centroid_m=(cx, cy, cz),
+                    centroid_m=seg.centroid_m(index),
                     height_m=float(seg.stats.height_m[index]),
                     width_m=float(seg.stats.width_m[index]),
-                    pixel_count=count,
+                    pixel_count=int(seg.stats.pixel_count[index]),
                     human=float(human[i]),
                     is_human=bool(is_human[i]),
                     target=None if best is None else matches[i][best].membership,

@@ -1,240 +1,196 @@
-"""Exact 50 mm 3D-neighbour labelling (paper §2.1).
+"""Back-projection, floor removal and the exact 50 mm 3D-neighbour labelling (paper §2.1).
 
-Two 4-neighbour pixels are joined when both have a reading and their 3D Euclidean distance is
-below ``max_distance_mm``; a domain is a connected component of that graph.  This is computed
-exactly (no edge is dropped or approximated):
+Two 4-neighbour pixels are joined when both have a reading, neither lies on the floor, and
+their 3D Euclidean distance is below ``max_distance_mm``; a domain is a connected component of
+that graph.  This is computed exactly (no edge is dropped or approximated) by a compiled kernel
+(``_segment.pyx``) in two passes over the pixels:
 
-1. Horizontal edges join pixels of one row into *runs* (maximal horizontal segments).
-2. Vertical edges join runs of neighbouring rows.  Of a stretch of vertical edges between the
-   same two runs only the first is kept, so the run graph stays small.
-3. The connected components of the run graph (``scipy.sparse.csgraph``) are the domains.
+1. each pixel is back-projected (``X = (u - cx) z / fx``, ``Y = (v - cy) z / fy``, ``Z = z``,
+   mm; x right, y down, z forward), its height above the floor computed, and it is joined to
+   its left and upper neighbours by union-find when they are closer than the limit;
+2. the forest becomes domain labels, numbered by their first pixel in raster order, and every
+   domain's pixel count, pixel box, extents along the up and across axes (the size gate's
+   height and width, §2.1) and the sums of its points (for its centroid) are reduced.
 
-Per-domain sums, minima and maxima are then reduced run by run (``ufunc.reduceat`` over the
-contiguous pixels of each run), never pixel by pixel in Python.  The brute-force reference in
-``tests/test_labelling.py`` checks the partition on random depth images.
+The edge test is the one of the numpy labelling this kernel replaced, in float32: for two
+pixels of one row, which share ``kv`` (``y = kv z``), ``dx^2 + (1 + kv^2) dz^2``; for two of
+one column ``dy^2 + (1 + ku^2) dz^2``.  ``tests/test_labelling.py`` checks the partition
+against a pixel-by-pixel flood fill in float64, and heights and statistics against numpy.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
-from .backproject import PointGrid
+from . import _segment
+from .backproject import ray_factors
+from .floor import floor_axes
+from .frame import FloorPlane, Intrinsics
 
-__all__ = ["Labelling", "Runs", "label_domains", "neighbour_edges"]
+__all__ = ["DomainStats", "Labelling", "label_domains"]
+
+_KERNEL_VERSION = 4
+if getattr(_segment, "KERNEL_VERSION", None) != _KERNEL_VERSION:
+    raise ImportError(
+        f"service/core/_segment is built from another version of _segment.pyx (kernel version "
+        f"{getattr(_segment, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
+        "'pip install -e .' (or 'pip install .')"
+    )
 
 
 @dataclass(frozen=True, eq=False)
-class Runs:
-    """The runs of some domains and the per-domain reductions over them.
+class DomainStats:
+    """Per-domain measurements, each array parallel to ``domain`` (the domains' labels).
 
-    A run is a horizontal segment of one image row: ``first`` holds the flat raster index of its
-    first pixel, ``lengths`` its number of pixels and ``domain`` its domain (``0 ..
-    n_domains-1``).  ``pixels`` lists the runs' pixels run after run (built on first use) and
-    ``starts`` the index in ``pixels`` of each run's first pixel, so a reduction over pixels is
-    one ``ufunc.reduceat``.  Choosing runs (:meth:`subset`) costs what the runs cost, not their
-    pixels.
-
-    ``domain_starts`` is set when the runs are grouped by domain, domain after domain (as
-    :meth:`subset` returns them): the index of each domain's first run.  A domain's pixels are
-    then contiguous too and a reduction is one ``ufunc.reduceat`` over domains, whose cost does
-    not grow with the number of runs (measured on ``tests/fixtures/office1``, 103 candidate
-    domains in 19k runs: 0.22 ms instead of 1.9 ms for a min and a max).
+    ``box`` is int ``(n, 4)`` ``[x0, y0, x1, y1]`` inclusive pixel bounds; ``height_min`` ..
+    ``width_max`` the extents (mm, float64) along the up and across axes
+    (:func:`service.core.floor.floor_axes`); ``point_sum`` the sums of the domain's camera-frame
+    points (mm, ``(n, 3)`` float64, x, y, z), so its centroid is ``point_sum / pixel_count``.
     """
 
-    first: np.ndarray
-    lengths: np.ndarray
     domain: np.ndarray
-    n_domains: int
-    domain_starts: np.ndarray | None = None
+    pixel_count: np.ndarray
+    box: np.ndarray
+    height_min: np.ndarray
+    height_max: np.ndarray
+    width_min: np.ndarray
+    width_max: np.ndarray
+    point_sum: np.ndarray
 
-    @cached_property
-    def starts(self) -> np.ndarray:
-        starts = np.zeros(len(self.lengths), dtype=np.intp)
-        np.cumsum(self.lengths[:-1], out=starts[1:])
-        return starts
-
-    @cached_property
-    def pixels(self) -> np.ndarray:
-        """Flat raster indices of the runs' pixels, run after run."""
-        total = int(self.lengths.sum())
-        return np.repeat(self.first - self.starts, self.lengths) + np.arange(total)
+    def __len__(self) -> int:
+        return len(self.domain)
 
     @property
-    def last(self) -> np.ndarray:
-        """Flat raster index of each run's last pixel."""
-        return self.first + self.lengths - 1
+    def height_m(self) -> np.ndarray:
+        return (self.height_max - self.height_min) / 1000.0
 
-    def pixel_counts(self) -> np.ndarray:
-        return np.bincount(self.domain, self.lengths, minlength=self.n_domains).astype(np.int64)
+    @property
+    def width_m(self) -> np.ndarray:
+        return (self.width_max - self.width_min) / 1000.0
 
-    def per_domain(self, ufunc: np.ufunc, per_run: np.ndarray) -> np.ndarray:
-        """Reduce one value per run to one per domain with ``ufunc`` (``np.minimum``, ``np.maximum``
-        or ``np.add``); ``per_run`` is in run order.  Needs at least one run per domain."""
-        if self.n_domains == 0:
-            return per_run[:0]
-        if self.domain_starts is not None:
-            return ufunc.reduceat(per_run, self.domain_starts)
-        if ufunc is np.add:
-            return np.bincount(self.domain, per_run, minlength=self.n_domains)
-        out = np.empty(self.n_domains, dtype=per_run.dtype)
-        out[self.domain[::-1]] = per_run[::-1]  # some run of each domain, so that ufunc.at is exact
-        ufunc.at(out, self.domain, per_run)
-        return out
-
-    def _reduce(self, ufunc: np.ufunc, flat: np.ndarray) -> np.ndarray:
-        """Per-domain reduction of the gathered pixel values ``flat`` (in ``pixels`` order)."""
-        if self.n_domains == 0:
-            return flat[:0]
-        if self.domain_starts is not None:
-            return ufunc.reduceat(flat, self.starts[self.domain_starts])
-        return self.per_domain(ufunc, ufunc.reduceat(flat, self.starts))
-
-    def sum(self, values: np.ndarray) -> np.ndarray:
-        """Per-domain sum (float64) of a ``(H, W)`` array over the domain's pixels."""
-        flat = np.take(values.reshape(-1), self.pixels).astype(np.float64)
-        return self._reduce(np.add, flat).astype(np.float64)
-
-    def min_max(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-domain minimum and maximum (float64) of a ``(H, W)`` array, with one gather."""
-        flat = np.take(values.reshape(-1), self.pixels)
-        return (
-            self._reduce(np.minimum, flat).astype(np.float64),
-            self._reduce(np.maximum, flat).astype(np.float64),
-        )
-
-    def subset(self, domains: np.ndarray) -> Runs:
-        """The runs of ``domains`` only, renumbered ``0 .. len(domains)-1`` in that order and
-        grouped by domain; the reductions then cost what those domains' pixels cost, not the
-        whole frame's."""
-        domains = np.asarray(domains, dtype=np.intp)
-        # uint16 keys take numpy's radix sort (0.08 ms for 19k runs, against 0.8 ms for intp).
-        key = np.uint16 if len(domains) < np.iinfo(np.uint16).max else np.intp
-        position = np.full(self.n_domains, np.iinfo(key).max, dtype=key)
-        position[domains] = np.arange(len(domains))
-        if not np.array_equal(position[domains], np.arange(len(domains))):
-            raise ValueError("Runs.subset: the domains must be distinct")
-        kept = np.flatnonzero(position[self.domain] != np.iinfo(key).max)
-        runs = kept[np.argsort(position[self.domain[kept]], kind="stable")]
-        new_domain = position[self.domain[runs]].astype(np.intp)
-        return Runs(
-            first=self.first[runs],
-            lengths=self.lengths[runs],
-            domain=new_domain,
-            n_domains=len(domains),
-            domain_starts=np.searchsorted(new_domain, np.arange(len(domains))),
+    def subset(self, index: np.ndarray) -> DomainStats:
+        """The measurements of ``index`` (positions into these arrays), in that order."""
+        index = np.asarray(index, dtype=np.intp)
+        return DomainStats(
+            domain=self.domain[index],
+            pixel_count=self.pixel_count[index],
+            box=self.box[index],
+            height_min=self.height_min[index],
+            height_max=self.height_max[index],
+            width_min=self.width_min[index],
+            width_max=self.width_max[index],
+            point_sum=self.point_sum[index],
         )
 
 
 @dataclass(frozen=True, eq=False)
 class Labelling:
-    """The domains of one frame: ``runs`` of every domain (numbered ``0 .. n_domains-1``) and
-    ``run_of_pixel`` (int32 ``(H, W)``), the run of every pixel (-1 where invalid)."""
+    """The domains of one frame.
 
-    shape: tuple[int, int]
-    runs: Runs
-    run_of_pixel: np.ndarray
+    ``labels`` is int32 ``(H, W)``: the domain of every pixel, ``0 .. n_domains-1`` numbered by
+    first pixel in raster order, ``-1`` where there is no reading or the floor was removed.
+    ``height`` is float32 ``(H, W)``: every pixel's height in mm, above the floor when there is
+    one, else along the camera's -y.  ``n_readings`` counts the pixels with a reading in range
+    (on the floor or not).  ``stats`` measures every domain (``stats.domain`` is
+    ``arange(n_domains)``).
+    """
+
+    labels: np.ndarray
+    height: np.ndarray
+    n_readings: int
+    stats: DomainStats
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.labels.shape[0]), int(self.labels.shape[1]))
 
     @property
     def n_domains(self) -> int:
-        return self.runs.n_domains
-
-    def labels(self) -> np.ndarray:
-        """Domain label image, int32 ``(H, W)``: ``-1`` where there is no domain."""
-        out = np.full(self.shape[0] * self.shape[1], -1, dtype=np.int32)
-        out[self.runs.pixels] = np.repeat(self.runs.domain, self.runs.lengths)
-        return out.reshape(self.shape)
+        return len(self.stats)
 
     def domain_mask(self, domain: int, box: tuple[int, int, int, int]) -> np.ndarray:
         """Boolean mask of one domain inside the pixel box ``(x0, y0, x1, y1)`` (inclusive)."""
         x0, y0, x1, y1 = box
-        runs = self.run_of_pixel[y0 : y1 + 1, x0 : x1 + 1]
-        return (runs >= 0) & (self.runs.domain[np.maximum(runs, 0)] == domain)
+        return self.labels[y0 : y1 + 1, x0 : x1 + 1] == domain
 
 
-def neighbour_edges(
-    points: PointGrid, valid: np.ndarray, max_distance_mm: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Horizontal ``(H, W-1)`` and vertical ``(H-1, W)`` edges: both ends valid and closer than
-    ``max_distance_mm`` in 3D (strictly).
+def label_domains(
+    depth: np.ndarray,
+    intrinsics: Intrinsics,
+    floor: FloorPlane | None = None,
+    *,
+    max_distance_mm: float = 50.0,
+    max_depth_mm: int = 8000,
+    floor_tolerance_mm: float = 50.0,
+) -> Labelling:
+    """Label a depth image into domains of 3D neighbours closer than ``max_distance_mm``.
 
-    Two pixels of one row share ``kv`` (``y = kv z``), so their ``dy^2 + dz^2`` is
-    ``(1 + kv^2) dz^2``; two of one column share ``ku`` likewise.  The squared distance is then
-    two differences and one scaled square instead of three squares: 1.17 ms instead of 1.48 ms
-    on a 640x480 frame, and the same edges on every real frame of ``bench/bench_core.py``
-    (float32, as before; the brute-force test compares against float64).
+    Parameters
+    ----------
+    depth : ndarray of uint16, shape (H, W)
+        Depth in millimetres; 0 and readings beyond ``max_depth_mm`` are no reading.
+    intrinsics : Intrinsics
+        Pinhole intrinsics of the depth image.
+    floor : FloorPlane, optional
+        Points less than ``floor_tolerance_mm`` above it are removed (§2.1) and heights are
+        measured from it; without it nothing is removed and heights run along -y.
+    max_distance_mm : float
+        The labelling distance (§2.1: 50 mm); neighbours must be strictly closer.
+    max_depth_mm : int
+        Readings beyond this are ignored (at most 65535).
+    floor_tolerance_mm : float
+        Height below which a point is floor.
+
+    Returns
+    -------
+    Labelling
+        Labels, heights and the statistics of every domain.
+
+    Raises
+    ------
+    ValueError
+        If ``depth`` is not a 2-D uint16 array or a parameter is out of range.
     """
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype != np.uint16:
+        raise ValueError(
+            f"depth must be a uint16 (H, W) array, got {getattr(depth, 'dtype', type(depth).__name__)} "
+            f"shape {getattr(depth, 'shape', None)}"
+        )
+    if not max_distance_mm > 0:
+        raise ValueError(f"max_distance_mm must be > 0, got {max_distance_mm}")
+    if not 0 < max_depth_mm:
+        raise ValueError(f"max_depth_mm must be > 0, got {max_depth_mm}")
+    if depth.size >= np.iinfo(np.int32).max:
+        raise ValueError(f"depth has {depth.size} pixels: at most {np.iinfo(np.int32).max - 1}")
+    depth = np.ascontiguousarray(depth)
+    rows, cols = depth.shape
+    ku, kv = ray_factors((rows, cols), intrinsics)
+    row_scale = (1 + kv * kv).astype(np.float32).reshape(-1)
+    column_scale = (1 + ku * ku).astype(np.float32).reshape(-1)
+    up, across = floor_axes(floor)
     limit = np.float32(max_distance_mm) ** 2
-    z = points.z
 
-    def close(
-        across: np.ndarray, a: tuple[slice, slice], b: tuple[slice, slice], scale: np.ndarray
-    ) -> np.ndarray:
-        d = np.subtract(across[a], across[b])
-        dist2 = np.multiply(d, d)
-        np.subtract(z[a], z[b], out=d)
-        np.multiply(d, d, out=d)
-        d *= scale
-        dist2 += d
-        edge = np.less(dist2, limit)
-        edge &= valid[a]
-        edge &= valid[b]
-        return edge
-
-    everything = slice(None)
-    row_scale = (1 + points.kv * points.kv).astype(np.float32)  # (H, 1)
-    column_scale = (1 + points.ku * points.ku).astype(np.float32)  # (1, W)
-    horizontal = close(points.x, (everything, slice(1, None)), (everything, slice(None, -1)), row_scale)
-    vertical = close(points.y, (slice(1, None), everything), (slice(None, -1), everything), column_scale)
-    return horizontal, vertical
-
-
-def label_domains(points: PointGrid, valid: np.ndarray, max_distance_mm: float = 50.0) -> Labelling:
-    """Label the valid pixels into domains of 3D neighbours closer than ``max_distance_mm``."""
-    height, width = valid.shape
-    horizontal, vertical = neighbour_edges(points, valid, max_distance_mm)
-
-    # 1. Runs: a valid pixel starts a run unless a horizontal edge joins it to its left
-    #    neighbour; a run is contiguous in raster order, so it ends where the next one starts.
-    joined_left = np.zeros((height, width), dtype=bool)
-    joined_left[:, 1:] = horizontal
-    pixels = np.flatnonzero(valid)
-    run_starts = np.flatnonzero(~joined_left.reshape(-1)[pixels])
-    run_lengths = np.diff(run_starts, append=len(pixels))
-    n_runs = len(run_starts)
-    run_of_pixel = np.full(height * width, -1, dtype=np.int32)  # (a scatter: 2x faster than a cumsum)
-    run_of_pixel[pixels] = np.repeat(np.arange(n_runs, dtype=np.int32), run_lengths)
-    run_of_pixel = run_of_pixel.reshape(height, width)
-
-    # 2. Vertical edges between runs; skip one that continues a stretch joining the same two runs.
-    keep = vertical.copy()
-    keep[:, 1:] &= ~(vertical[:, :-1] & horizontal[:-1] & horizontal[1:])
-    edge_pixels = np.flatnonzero(keep)
-    flat_runs = run_of_pixel.reshape(-1)
-    upper = flat_runs[edge_pixels]
-    lower = flat_runs[edge_pixels + width]
-
-    # 3. Connected components of the run graph.  Run numbers grow in raster order, so ``upper``
-    #    is sorted and the graph's CSR row pointers are a cumulative count (no COO sort).
-    if n_runs == 0:
-        domain_of_run = np.zeros(0, dtype=np.int32)
-        n_domains = 0
-    else:
-        row_pointers = np.zeros(n_runs + 1, dtype=np.int32)
-        np.cumsum(np.bincount(upper, minlength=n_runs), out=row_pointers[1:])
-        # float64 weights: csgraph's own dtype, so it does not convert a copy (0.69 ms instead
-        # of 0.95 ms on office1's 33k runs).
-        graph = csr_matrix((np.ones(len(upper)), lower, row_pointers), shape=(n_runs, n_runs))
-        n_domains, domain_of_run = connected_components(graph, directed=False)
-        domain_of_run = domain_of_run.astype(np.int32)
+    labels = np.empty((rows, cols), dtype=np.int32)
+    height = np.empty((rows, cols), dtype=np.float32)
+    n_readings, pixel_count, box, extents, point_sum = _segment.segment(
+        depth, ku.reshape(-1), kv.reshape(-1), row_scale, column_scale, up, across, floor is not None,
+        float(floor_tolerance_mm), min(int(max_depth_mm), 65535), float(limit), labels, height,
+    )  # fmt: skip
+    wide = extents.astype(np.float64)
     return Labelling(
-        shape=(height, width),
-        runs=Runs(
-            first=pixels[run_starts], lengths=run_lengths, domain=domain_of_run, n_domains=int(n_domains)
+        labels=labels,
+        height=height,
+        n_readings=int(n_readings),
+        stats=DomainStats(
+            domain=np.arange(len(pixel_count)),
+            pixel_count=pixel_count,
+            box=box.astype(np.intp),
+            height_min=wide[:, 0],
+            height_max=wide[:, 1],
+            width_min=wide[:, 2],
+            width_max=wide[:, 3],
+            point_sum=point_sum,
         ),
-        run_of_pixel=run_of_pixel,
     )

@@ -173,8 +173,8 @@ def evaluate_frame(
     # however small); ``gated`` holds the labels of the detector's domains, in its order.
     gated = [int(seg.stats.domain[int(i)]) for i in seg.gated]
     n_all = seg.labelling.n_domains
-    labels = seg.labelling.labels()
-    counts = seg.labelling.runs.pixel_counts().astype(np.int64)
+    labels = seg.labelling.labels
+    counts = seg.stats.pixel_count.astype(np.int64)
     is_gated = np.zeros(n_all, dtype=bool)
     is_gated[gated] = True
     said_human_all = np.zeros(n_all, dtype=bool)
