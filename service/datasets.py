@@ -9,8 +9,22 @@ Two kinds of data feed ``fcm-people train`` and evaluation:
 - **depth scenes** (:class:`DepthScene`): whole real depth frames, with people boxed by hand in
   ``person_boxes.json`` beside this module (our own annotation), or known to hold none.
 
+Which scenes are used where:
+
+- :func:`depth_scenes`: PCL, UvA, mOSD and Open3D frames, the scenes ``fcm-people train`` learns
+  from (``service/training.py``, all but the rendered ones); persons from ``person_boxes.json``;
+- :func:`uc3m_scenes`, :func:`skeltrack_scenes`: the uc3m_people_rgbd frames (NiTE person masks
+  plus our boxes for the people NiTE misses) and the skeltrack_depth frames (our boxes only), from
+  ``person_boxes_uc3m_skeltrack.json``; not yet used by training;
+- :func:`labelled_depth_scenes`: all three, what ``fcm-people dataset build`` writes and what
+  training will switch to.
+
+Every scene has a cross-validation ``group`` (:attr:`DepthScene.group`): frames that show the same
+people or the same recorded scene share one, so that a grouped split never puts the same person
+in training and test data (see :func:`scene_group`).
+
 Listing is cheap: silhouettes are read when their function is called, scenes only when
-:meth:`DepthScene.load` is called.
+:meth:`DepthScene.load` is called (uc3m scenes also read their NiTE mask to set ``has_people``).
 
 Licences
 --------
@@ -27,7 +41,8 @@ Notes
 - Intrinsics that the data does not store are assumed, as its MANIFEST says: PCL clouds are
   estimated from the organized cloud itself (:func:`service.core.io.estimate_intrinsics`, exact for
   PCL's Kinect clouds); the Open3D frames use Open3D's PrimeSense default (fx = fy = 525,
-  cx = 319.5, cy = 239.5); the UvA frames fx = fy = ``depth_focal_length_px``, cx = 320, cy = 240.
+  cx = 319.5, cy = 239.5); the UvA frames fx = fy = ``depth_focal_length_px``, cx = 320, cy = 240;
+  the uc3m and skeltrack frames the Kinect v1 / OpenNI defaults (525, 525, 319.5, 239.5).
 """
 
 from __future__ import annotations
@@ -49,15 +64,20 @@ from service.core.io import frame_from_files, frame_from_pcd, read_color_image, 
 __all__ = [
     "MASK_MARGIN",
     "PERSON_BOXES_PATH",
+    "UC3M_SKELTRACK_BOXES_PATH",
     "DepthScene",
     "PersonBox",
+    "PersonMask",
     "Silhouette",
     "data_root",
     "depth_scenes",
+    "labelled_depth_scenes",
+    "load_labelled_boxes",
     "load_person_boxes",
     "mosd_object_silhouettes",
     "mpeg7_silhouettes",
     "pennfudan_silhouettes",
+    "scene_group",
     "skeltrack_scenes",
     "uc3m_depth_mm",
     "uc3m_scenes",
@@ -67,6 +87,7 @@ __all__ = [
 ENV_VAR = "FCM_PEOPLE_DATA"
 MASK_MARGIN = 2
 PERSON_BOXES_PATH = Path(__file__).resolve().parent / "person_boxes.json"
+UC3M_SKELTRACK_BOXES_PATH = Path(__file__).resolve().parent / "person_boxes_uc3m_skeltrack.json"
 SIDES = ("left", "right", "top", "bottom")
 
 PRIMESENSE = Intrinsics(525.0, 525.0, 319.5, 239.5)  # Open3D's camera_primesense.json
@@ -320,6 +341,26 @@ class PersonBox:
         return out
 
 
+@dataclass(frozen=True, eq=False)
+class PersonMask:
+    """One labelled person of a frame as a mask (see :meth:`DepthScene.persons`).
+
+    Attributes
+    ----------
+    mask : ndarray of bool, shape (H, W)
+        The person's pixels, in the frame's depth image.
+    source : str
+        ``"box"`` for our annotation (a :class:`PersonBox`, box ∩ depth range) or ``"nite"`` for a
+        mask that came with the data (the uc3m NiTE user masks).
+    note : str
+        What the annotation says about the person.
+    """
+
+    mask: np.ndarray
+    source: str
+    note: str = ""
+
+
 @dataclass(frozen=True)
 class DepthScene:
     """A real depth frame, loaded on demand.
@@ -327,11 +368,13 @@ class DepthScene:
     Attributes
     ----------
     name : str
-        ``"<dataset>:<frame>"``, e.g. ``"uva:00000"`` or ``"open3d:redwood:00000"``.
+        ``"<dataset>:<frame>"``, e.g. ``"uva:00000"``, ``"uc3m:depth/alberto1"`` or
+        ``"skeltrack:82823944"``.
     has_people : bool
-        True for positives (with ``person_boxes``), False for frames known to hold nobody.
+        True for positives (with ``person_boxes`` or ``person_masks``), False for frames known to
+        hold nobody (and, in :func:`uc3m_scenes` without labels, for ``depth/inside1``).
     person_boxes : tuple of PersonBox
-        Every person visible in the depth image (empty for negatives).
+        The persons we annotated (box ∩ depth range); empty for negatives.
     licence : str
         The data's licence as its MANIFEST states it.
     shippable : bool
@@ -342,6 +385,13 @@ class DepthScene:
         What captured the frame, as far as the MANIFEST says.
     path : Path
         The main file (depth image or PCD).
+    person_masks : callable or None
+        Reads the person masks that came with the data (the uc3m NiTE masks: a list of bool
+        (H, W) arrays, one per person), or None.  They are persons in addition to
+        ``person_boxes``; :meth:`persons` gives both.
+    group : str
+        The cross-validation group: scenes showing the same people or the same recorded scene
+        share it (see :func:`scene_group`).  Defaults to ``name``.
     """
 
     name: str
@@ -354,10 +404,43 @@ class DepthScene:
     sensor: str = ""
     path: Path = Path()
     person_masks: Callable[[], list[np.ndarray]] | None = field(default=None, repr=False, compare=False)
+    group: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.group:
+            object.__setattr__(self, "group", self.name)
 
     def load(self) -> Frame:
         """Read the frame (``frame_id`` = ``name``)."""
         return self.loader()
+
+    def persons(self, depth: np.ndarray) -> list[PersonMask]:
+        """Every labelled person of the frame: the data's own masks, then our boxes.
+
+        Parameters
+        ----------
+        depth : ndarray of uint16, shape (H, W)
+            The frame's depth image in millimetres (``self.load().depth``).
+
+        Returns
+        -------
+        list of PersonMask
+            First one per ``person_masks`` mask (``source="nite"``), in label order, then one per
+            ``person_boxes`` box (``source="box"``, :meth:`PersonBox.mask`).  Empty for negatives.
+        """
+        out = []
+        if self.person_masks is not None:
+            masks = self.person_masks()
+            for k, mask in enumerate(masks):
+                if mask.shape != depth.shape:
+                    raise ValueError(
+                        f"{self.name}: person mask {k} has shape {mask.shape}, depth {depth.shape}"
+                    )
+                out.append(
+                    PersonMask(mask, "nite", f"NiTE user mask {k + 1} of {len(masks)} (in label order)")
+                )
+        out += [PersonMask(box.mask(depth), "box", box.note) for box in self.person_boxes]
+        return out
 
 
 def load_person_boxes(path: PathLike = PERSON_BOXES_PATH) -> dict[str, tuple[PersonBox, ...]]:
@@ -387,6 +470,59 @@ def load_person_boxes(path: PathLike = PERSON_BOXES_PATH) -> dict[str, tuple[Per
             )
         out[name] = tuple(boxes)
     return out
+
+
+def load_labelled_boxes(
+    paths: tuple[PathLike, ...] = (PERSON_BOXES_PATH, UC3M_SKELTRACK_BOXES_PATH),
+) -> dict[str, tuple[PersonBox, ...]]:
+    """Every person box we annotated: ``person_boxes.json`` (PCL, UvA) and
+    ``person_boxes_uc3m_skeltrack.json`` (uc3m, skeltrack), merged by scene name.
+
+    Raises
+    ------
+    ValueError
+        If two files annotate the same scene.
+    """
+    out: dict[str, tuple[PersonBox, ...]] = {}
+    for path in paths:
+        boxes = load_person_boxes(path)
+        repeated = sorted(set(boxes) & set(out))
+        if repeated:
+            raise ValueError(f"{path}: scenes annotated twice: {repeated}")
+        out.update(boxes)
+    return out
+
+
+# Scenes that show the same people or the same recording share a cross-validation group.
+_GROUP_PREFIXES = (
+    ("pcl:grabber:", "pcl:grabber"),  # three consecutive frames of one grabber recording
+    ("pcl:capture", "pcl:capture"),  # capture0001-0005: one office, the camera moving
+    ("open3d:redwood:", "open3d:redwood"),  # five consecutive rendered frames
+    ("uva:", "uva"),  # the same man in all eight frames
+    ("skeltrack:", "skeltrack"),  # the same man in all twelve (a second person in two)
+    ("uc3m:breast/", "uc3m:breast"),  # the same woman and the same seated person in all 22
+    ("uc3m:depth/inside1", "uc3m:depth/juggling"),  # the juggler's green T-shirt: very probably him
+)
+
+
+def scene_group(name: str) -> str:
+    """The cross-validation group of the scene ``name``.
+
+    Frames of one recorded sequence or showing the same people share a group: ``pcl:grabber``
+    (3 consecutive frames), ``pcl:capture`` (capture0001-0005, one office), ``open3d:redwood``
+    (5 consecutive frames), ``uva`` (one man in all 8 frames), ``skeltrack`` (one man in all 12),
+    ``uc3m:breast`` (the woman and the seated person of all 22 frames) and, for the other uc3m
+    frames, the frame name without its trailing number (``uc3m:depth/alberto``, ``.../alvaro``,
+    ``.../david_arnaud``, ``.../juggling``, ``.../empty_lab``), with ``depth/inside1`` in the
+    juggler's group (the same green T-shirt; see the ``checks`` of
+    ``person_boxes_uc3m_skeltrack.json``).  Every other scene is its own group.
+    """
+    for prefix, group in _GROUP_PREFIXES:
+        if name.startswith(prefix):
+            return group
+    if name.startswith("uc3m:"):
+        return name.rstrip("0123456789")
+    return name
 
 
 def _uva_frame(depth_path: Path, meta_path: Path, frame_id: str) -> Frame:
@@ -464,6 +600,9 @@ def depth_scenes(
         pairs, ``pcl:capture0001`` .. ``0005``, ``pcl:region_growing_rgb_tutorial``, the 18 organized
         ``mosd:*`` scenes (of 20) and the Open3D frames (``open3d:redwood:*`` rendered, marked
         ``synthetic``; ``open3d:tum``, ``open3d:sun``, ``open3d:nyu`` real Kinect-class sensors).
+        Each has its :func:`scene_group`.  ``fcm-people train`` learns from the non-synthetic
+        ones, as the shipped models did, so the uc3m and skeltrack frames are not listed here:
+        see :func:`labelled_depth_scenes`.
     """
     root = Path(root)
     boxes = load_person_boxes() if boxes is None else boxes
@@ -478,6 +617,7 @@ def depth_scenes(
                 path=path,
                 has_people=has_people,
                 person_boxes=boxes.get(name, ()),
+                group=scene_group(name),
                 **kw,
             )
         )
@@ -621,14 +761,30 @@ def _uc3m_frame(prefix: Path, frame_id: str) -> Frame:
     )
 
 
-def uc3m_scenes(root: PathLike) -> list[DepthScene]:
+def uc3m_scenes(root: PathLike, *, boxes: dict[str, tuple[PersonBox, ...]] | None = None) -> list[DepthScene]:
     """The uc3m_people_rgbd frames (``uc3m:depth/<name>``, ``uc3m:breast/<time>``), sorted.
 
-    Registered colour where there is an ``_rgb.png``; Kinect v1 intrinsics (525, 525, 319.5,
-    239.5).  ``person_masks`` reads the NiTE masks.  ``has_people`` is True when the mask file
-    holds a person; ``depth/inside1`` has a seated man but an empty mask (label him elsewhere),
-    so it is listed with ``has_people`` False and must not be read as a negative.
+    Parameters
+    ----------
+    root : str or os.PathLike
+        The data root (see :func:`data_root`).
+    boxes : dict, optional
+        Our person boxes by scene name; default those of ``person_boxes_uc3m_skeltrack.json``
+        (the man of ``depth/inside1`` and the seated person at the right edge of ``breast/*``,
+        whom the NiTE masks miss).  ``{}`` lists the frames with the NiTE masks alone.
+
+    Returns
+    -------
+    list of DepthScene
+        35 frames: registered colour where there is an ``_rgb.png`` (not ``depth/empty_lab2``),
+        Kinect v1 intrinsics (525, 525, 319.5, 239.5), depth in mm (:func:`uc3m_depth_mm`).
+        ``person_masks`` reads the NiTE masks (:func:`uc3m_user_masks`); ``person_boxes`` holds
+        ours; :meth:`DepthScene.persons` gives both.  ``has_people`` is True when either holds a
+        person: False only for ``depth/empty_lab`` and ``depth/empty_lab2`` (no person: the
+        negatives) and, with ``boxes={}``, ``depth/inside1`` (a seated man, empty NiTE mask: not a
+        negative).  ``group`` is :func:`scene_group`.
     """
+    boxes = load_person_boxes(UC3M_SKELTRACK_BOXES_PATH) if boxes is None else boxes
     folder = _require_dir(Path(root) / "uc3m_people_rgbd", "uc3m_people_rgbd")
     scenes = []
     for depth_path in sorted(folder.glob("*/*_depth.png")):
@@ -636,24 +792,36 @@ def uc3m_scenes(root: PathLike) -> list[DepthScene]:
         name = f"uc3m:{prefix.parent.name}/{prefix.name}"
         mask_path = prefix.with_name(prefix.name + "_user_mask.png")
         masks = partial(uc3m_user_masks, mask_path) if mask_path.exists() else None
+        ours = boxes.get(name, ())
         scenes.append(
             DepthScene(
                 name=name,
                 loader=partial(_uc3m_frame, prefix, name),
-                has_people=masks is not None and bool(masks()),
+                has_people=bool(ours) or (masks is not None and bool(masks())),
+                person_boxes=ours,
                 licence=UC3M,
                 shippable=False,
                 sensor="Kinect v1 / OpenNI, 8-bit quantised depth",
                 path=depth_path,
                 person_masks=masks,
+                group=scene_group(name),
             )
         )
     return scenes
 
 
-def skeltrack_scenes(root: PathLike) -> list[DepthScene]:
-    """The 12 skeltrack_depth frames (``skeltrack:<number>``): close upper bodies, background
-    already cut away (not negatives), no labels; Kinect v1 intrinsics."""
+def skeltrack_scenes(
+    root: PathLike, *, boxes: dict[str, tuple[PersonBox, ...]] | None = None
+) -> list[DepthScene]:
+    """The 12 skeltrack_depth frames (``skeltrack:<number>``), sorted by name.
+
+    Close upper bodies with the background already cut away by the recording (so never
+    negatives), uint16 mm depth, no colour, Kinect v1 intrinsics (525, 525, 319.5, 239.5).
+    ``boxes`` (default: ``person_boxes_uc3m_skeltrack.json``) labels every person: one in ten
+    frames, two in ``1399145206`` and ``82823944``.  ``has_people`` is True for every frame;
+    ``group`` is ``"skeltrack"`` (the same man throughout).
+    """
+    boxes = load_person_boxes(UC3M_SKELTRACK_BOXES_PATH) if boxes is None else boxes
     folder = _require_dir(Path(root) / "skeltrack_depth" / "frames", "skeltrack_depth")
     scenes = []
     for depth_path in sorted(folder.glob("depth-data-*_depth_mm.png")):
@@ -663,10 +831,45 @@ def skeltrack_scenes(root: PathLike) -> list[DepthScene]:
                 name=name,
                 loader=partial(frame_from_files, depth_path, intrinsics=KINECT_V1, frame_id=name),
                 has_people=True,
+                person_boxes=boxes.get(name, ()),
                 licence=SKELTRACK,
                 shippable=False,
                 sensor="Kinect v1, background removed by the recording",
                 path=depth_path,
+                group=scene_group(name),
             )
         )
+    return scenes
+
+
+def labelled_depth_scenes(
+    root: PathLike, *, boxes: dict[str, tuple[PersonBox, ...]] | None = None
+) -> list[DepthScene]:
+    """Every depth frame of the catalogue with its labelled persons and cross-validation group.
+
+    :func:`depth_scenes` (positives, then negatives, as there; the five rendered Redwood frames
+    marked ``synthetic``), then :func:`uc3m_scenes` and :func:`skeltrack_scenes`: 46 + 35 + 12
+    scenes, 54 of them with people (9 + 33 + 12).  ``fcm-people dataset build`` writes these;
+    training still learns from :func:`depth_scenes` alone (the shipped models), and is to switch
+    to this list when the models are retrained.
+
+    Parameters
+    ----------
+    root : str or os.PathLike
+        The data root (see :func:`data_root`).
+    boxes : dict, optional
+        Person boxes by scene name; default :func:`load_labelled_boxes` (both annotation files).
+
+    Raises
+    ------
+    ValueError
+        If ``boxes`` names a scene that is not in the catalogue (a typo in an annotation file).
+    """
+    boxes = load_labelled_boxes() if boxes is None else boxes
+    scenes = (
+        depth_scenes(root, boxes=boxes) + uc3m_scenes(root, boxes=boxes) + skeltrack_scenes(root, boxes=boxes)
+    )
+    unknown = sorted(set(boxes) - {s.name for s in scenes})
+    if unknown:
+        raise ValueError(f"person boxes name scenes that are not in the catalogue: {unknown}")
     return scenes

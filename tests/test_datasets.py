@@ -1,7 +1,8 @@
-"""The data catalogue (service.datasets) against the real shared data.
+"""The data catalogue (service.datasets) against the real shared data, and our annotation files.
 
 Silhouette loading takes about 0.6 s (Penn-Fudan), 2.5 s (MPEG-7) and 0.4 s (mOSD), so each
-set is loaded once per module; scenes load in under 0.1 s each.
+set is loaded once per module; scenes load in under 0.1 s each.  The tests that read only the
+annotation files or build scenes by hand run without the data.
 """
 
 from __future__ import annotations
@@ -38,6 +39,11 @@ def mosd(data_root: Path) -> list[datasets.Silhouette]:
 @pytest.fixture(scope="module")
 def scenes(data_root: Path) -> list[datasets.DepthScene]:
     return datasets.depth_scenes(data_root)
+
+
+@pytest.fixture(scope="module")
+def labelled(data_root: Path) -> list[datasets.DepthScene]:
+    return datasets.labelled_depth_scenes(data_root)
 
 
 def _check(silhouettes: list[datasets.Silhouette]) -> None:
@@ -173,3 +179,186 @@ def test_negative_scenes_load(scenes: list[datasets.DepthScene]) -> None:
         assert 300 < np.median(valid) < 6000, scene.name
         if scene.name == "open3d:nyu":
             assert frame.color is None  # raw NYU depth is not registered to its colour
+
+
+# --------------------------------------------------------------------------------------------
+# uc3m, skeltrack and the labelled scenes
+# --------------------------------------------------------------------------------------------
+
+BREAST = 22
+TWO_PEOPLE = {"skeltrack:1399145206", "skeltrack:82823944"}
+
+
+def test_uc3m_skeltrack_boxes_json() -> None:
+    doc = json.loads(datasets.UC3M_SKELTRACK_BOXES_PATH.read_text(encoding="utf-8"))
+    assert doc["schema"] == 1 and doc["how"] and doc["date"] and doc["annotator"] and doc["checks"]
+    boxes = datasets.load_person_boxes(datasets.UC3M_SKELTRACK_BOXES_PATH)
+    breast = [n for n in boxes if n.startswith("uc3m:breast/")]
+    skeltrack = [n for n in boxes if n.startswith("skeltrack:")]
+    assert len(breast) == BREAST and len(skeltrack) == 12
+    assert set(boxes) == {"uc3m:depth/inside1", *breast, *skeltrack}
+    for name, people in boxes.items():
+        assert len(people) == (2 if name in TWO_PEOPLE else 1), name
+        for b in people:
+            assert b.x1 < 640 and b.y1 < 480 and b.pixels > 0 and b.note, name
+            assert b.cut_sides <= SIDES, name
+            assert b.z_max_mm - b.z_min_mm <= 800, name  # one body at one distance
+    # the two people of a skeltrack frame are told apart by depth alone: disjoint ranges
+    for name in TWO_PEOPLE:
+        near, far = boxes[name]
+        assert near.z_max_mm < far.z_min_mm, name
+
+
+def test_load_labelled_boxes_merges_both_files(tmp_path: Path) -> None:
+    merged = datasets.load_labelled_boxes()
+    old = datasets.load_person_boxes()
+    new = datasets.load_person_boxes(datasets.UC3M_SKELTRACK_BOXES_PATH)
+    assert merged == {**old, **new} and len(merged) == len(old) + len(new)
+    with pytest.raises(ValueError, match="annotated twice"):
+        datasets.load_labelled_boxes((datasets.PERSON_BOXES_PATH, datasets.PERSON_BOXES_PATH))
+
+
+@pytest.mark.parametrize(
+    ("name", "group"),
+    [
+        ("uva:00003", "uva"),
+        ("skeltrack:82823944", "skeltrack"),
+        ("uc3m:breast/2013-10-05_15-46-03-286", "uc3m:breast"),
+        ("uc3m:depth/alberto2", "uc3m:depth/alberto"),
+        ("uc3m:depth/david_arnaud3", "uc3m:depth/david_arnaud"),
+        ("uc3m:depth/juggling1", "uc3m:depth/juggling"),
+        ("uc3m:depth/inside1", "uc3m:depth/juggling"),
+        ("uc3m:depth/empty_lab2", "uc3m:depth/empty_lab"),
+        ("pcl:grabber:frame_20121214T142255.814212", "pcl:grabber"),
+        ("pcl:capture0004", "pcl:capture"),
+        ("pcl:person", "pcl:person"),
+        ("mosd:test/test8", "mosd:test/test8"),
+        ("open3d:tum", "open3d:tum"),
+    ],
+)
+def test_scene_group(name: str, group: str) -> None:
+    assert datasets.scene_group(name) == group
+
+
+def test_scene_persons_and_default_group() -> None:
+    depth = np.zeros((6, 8), np.uint16)
+    depth[1:4, 1:3] = 1000  # the data's own mask's person
+    depth[2:5, 5:7] = 2000  # our box's person
+    nite = np.zeros(depth.shape, bool)
+    nite[1:4, 1:3] = True
+    box = datasets.PersonBox(4, 0, 7, 5, 1500, 2500, note="ours")
+    scene = datasets.DepthScene(
+        name="x:1", loader=lambda: None, has_people=True, person_boxes=(box,), person_masks=lambda: [nite]
+    )
+    assert scene.group == "x:1"  # the scene is its own group unless told otherwise
+    persons = scene.persons(depth)
+    assert [p.source for p in persons] == ["nite", "box"] and persons[1].note == "ours"
+    assert (persons[0].mask == nite).all()
+    assert persons[1].mask.sum() == 6 and persons[1].mask[2:5, 5:7].all()
+    with pytest.raises(ValueError, match="shape"):
+        scene.persons(np.zeros((3, 3), np.uint16))
+
+
+def test_uc3m_scenes(data_root: Path) -> None:
+    scenes = datasets.uc3m_scenes(data_root)
+    assert len(scenes) == 35
+    assert sum(s.name.startswith("uc3m:breast/") for s in scenes) == BREAST
+    assert {s.name for s in scenes if not s.has_people} == {"uc3m:depth/empty_lab", "uc3m:depth/empty_lab2"}
+    # without our boxes, inside1 (empty NiTE mask) has nobody labelled
+    raw = {s.name: s for s in datasets.uc3m_scenes(data_root, boxes={})}
+    assert not raw["uc3m:depth/inside1"].has_people and not raw["uc3m:depth/inside1"].person_boxes
+    for scene in scenes:
+        frame = scene.load()
+        assert frame.frame_id == scene.name and frame.shape == (480, 640), scene.name
+        assert frame.depth.dtype == np.uint16, scene.name
+        assert frame.intrinsics == datasets.KINECT_V1, scene.name
+        if scene.name == "uc3m:depth/empty_lab2":
+            assert frame.color is None  # depth only
+        else:
+            assert frame.color is not None and frame.color.shape == (480, 640, 3), scene.name
+            assert frame.color.dtype == np.uint8
+        valid = frame.depth[frame.depth > 0]
+        # millimetres of a room (the 8-bit quantisation decoded with alpha, beta)
+        assert 0.5 * frame.depth.size < valid.size and 1500 < np.median(valid) < 6000, scene.name
+        for k, mask in enumerate(scene.person_masks() if scene.person_masks else []):
+            # the MANIFEST: people at 1.8-3.1 m
+            assert 1700 < np.median(frame.depth[mask]) < 3200, (scene.name, k)
+
+
+def test_skeltrack_scenes(data_root: Path) -> None:
+    scenes = datasets.skeltrack_scenes(data_root)
+    assert len(scenes) == 12 and all(s.has_people for s in scenes)
+    assert {s.name for s in scenes if len(s.person_boxes) == 2} == TWO_PEOPLE
+    for scene in scenes:
+        frame = scene.load()
+        assert frame.depth.dtype == np.uint16 and frame.shape == (480, 640) and frame.color is None
+        valid = frame.depth[frame.depth > 0]
+        assert 0.15 < valid.size / frame.depth.size < 0.4, scene.name  # background cut away
+        assert 700 <= valid.min() and valid.max() <= 2000, scene.name
+        # every reading is a person's: the boxes cover all of them
+        covered = np.zeros(frame.shape, bool)
+        for p in scene.persons(frame.depth):
+            covered |= p.mask
+        assert (covered == (frame.depth > 0)).all(), scene.name
+
+
+def test_labelled_scenes(
+    data_root: Path, labelled: list[datasets.DepthScene], scenes: list[datasets.DepthScene]
+) -> None:
+    names = [s.name for s in labelled]
+    assert len(names) == len(set(names)) == 46 + 35 + 12
+    # depth_scenes, which training uses, is unchanged: the first 46, in order
+    assert names[:46] == [s.name for s in scenes]
+    assert not any(s.name.startswith(("uc3m:", "skeltrack:")) for s in scenes)
+    assert all(s.group for s in labelled)
+    assert len([s for s in labelled if s.has_people]) == 9 + 33 + 12
+    typo = {"uc3m:depth/nobody": (datasets.PersonBox(0, 0, 1, 1, 1, 2),)}
+    with pytest.raises(ValueError, match="not in the catalogue"):
+        datasets.labelled_depth_scenes(data_root, boxes=typo)
+
+
+def test_labelled_person_masks(labelled: list[datasets.DepthScene]) -> None:
+    counts = {"box": 0, "nite": 0}
+    for scene in (s for s in labelled if s.has_people and s.name.startswith(("uc3m:", "skeltrack:"))):
+        frame = scene.load()
+        persons = scene.persons(frame.depth)
+        assert persons, scene.name
+        union = np.zeros(frame.shape, bool)
+        for k, p in enumerate(persons):
+            assert p.mask.shape == frame.shape and p.mask.dtype == np.bool_, (scene.name, k)
+            n = int(p.mask.sum())
+            assert n >= 1000, (scene.name, k, n)
+            assert (frame.depth[p.mask] > 0).all(), (scene.name, k)  # only pixels with depth
+            assert not (union & p.mask).any(), (scene.name, k)  # one pixel, one person
+            union |= p.mask
+            counts[p.source] += 1
+        for box in scene.person_boxes:
+            mask = box.mask(frame.depth)
+            assert int(mask.sum()) == box.pixels, scene.name  # the count recorded when annotating
+            ys, xs = np.nonzero(mask)
+            assert (xs.min(), ys.min(), xs.max(), ys.max()) == box.box, scene.name  # tight box
+    # NiTE: 22 breast + alberto 2, alvaro 2, david_arnaud 3 x 2, juggling 3; ours: 22 + 1 + 14
+    assert counts == {"nite": 35, "box": 37}
+
+
+def test_labelled_groups(labelled: list[datasets.DepthScene]) -> None:
+    from service.training import _folds
+
+    group = {s.name: s.group for s in labelled}
+
+    def members(prefix: str) -> set[str]:
+        return {group[n] for n in group if n.startswith(prefix)}
+
+    # the recurring people: every frame of one person in one group
+    assert members("uc3m:breast/") == {"uc3m:breast"}
+    assert members("uva:") == {"uva"} and members("skeltrack:") == {"skeltrack"}
+    for person in ("alberto", "alvaro", "david_arnaud", "juggling"):
+        assert len(members(f"uc3m:depth/{person}")) == 1, person
+    assert group["uc3m:depth/inside1"] == group["uc3m:depth/juggling1"]
+    assert group["uc3m:depth/alberto1"] != group["uc3m:depth/alvaro1"]
+    assert len(members("uc3m:")) == 6  # breast, alberto, alvaro, david_arnaud, juggling, empty_lab
+    # ... so a grouped split never puts one person in two folds
+    names = list(group)
+    folds = dict(zip(names, _folds([group[n] for n in names], 5, 0), strict=True))
+    for prefix in ("uc3m:breast/", "uva:", "skeltrack:", "uc3m:depth/david_arnaud"):
+        assert len({folds[n] for n in names if n.startswith(prefix)}) == 1, prefix

@@ -300,20 +300,104 @@ def test_builders_refuse_the_repository():
 # --------------------------------------------------------------------------------------------
 
 
+def _fake_scenes(root: Path) -> list:
+    """Three hand-made scenes in the catalogue's shape: a NiTE-masked person plus one of our
+    boxes, a box-only person and a negative, written as files under ``root``."""
+    from service.datasets import DepthScene, PersonBox
+
+    depth = np.zeros((48, 64), np.uint16)
+    depth[5:40, 5:20] = 2000
+    depth[10:30, 40:55] = 600
+    nite = np.zeros(depth.shape, bool)
+    nite[5:40, 5:20] = True
+    frame = Frame(depth=depth, intrinsics=Intrinsics(50.0, 50.0, 32.0, 24.0), frame_id="")
+    box = PersonBox(35, 0, 63, 47, 500, 700, note="seated")
+    (root / "d").mkdir(parents=True, exist_ok=True)
+
+    def scene(name: str, **kw) -> DepthScene:
+        return DepthScene(
+            name=name,
+            loader=lambda: frame,
+            path=root / "d" / f"{name.replace(':', '_')}.png",
+            licence="test",
+            **kw,
+        )
+
+    return [
+        scene("uc3m:breast/a", has_people=True, person_boxes=(box,), person_masks=lambda: [nite], group="g1"),
+        scene("skeltrack:b", has_people=True, person_boxes=(box,), group="g1"),
+        scene("uc3m:depth/empty_lab", has_people=False, group="g2"),
+    ]
+
+
+def test_build_writes_groups_and_every_person(tmp_path, monkeypatch):
+    from service.evaluation import build
+
+    scenes = _fake_scenes(tmp_path / "data")
+    monkeypatch.setattr(build, "labelled_depth_scenes", lambda root: scenes)
+    monkeypatch.setattr(build, "depth_scenes", lambda root: scenes[2:])  # "trained on" the negative
+    index = build.build_rgbd_set(tmp_path / "data", tmp_path / "set", progress=False)
+    dataset = read_rgbd_dataset(index.parent)
+    by_id = {f.id: f for f in dataset.frames}
+    assert list(by_id) == ["uc3m:breast/a", "skeltrack:b", "uc3m:depth/empty_lab"]
+    assert [f.group for f in dataset.frames] == ["g1", "g1", "g2"]
+    assert [f.extra["family"] for f in dataset.frames] == ["uc3m breast", "skeltrack", "uc3m depth"]
+    assert [f.extra["in_shipped_training"] for f in dataset.frames] == [False, False, True]
+    first = by_id["uc3m:breast/a"]
+    assert first.extra["person_sources"] == ["nite", "box"]
+    _, masks = first.load()
+    assert [int(m.sum()) for m in masks] == [35 * 15, 20 * 15]  # the NiTE mask, then box ∩ range
+    assert masks[0][5:40, 5:20].all() and masks[1][10:30, 40:55].all()
+    assert len(by_id["skeltrack:b"].persons) == 1 and not by_id["uc3m:depth/empty_lab"].persons
+    with pytest.raises(ValueError, match="inside the repository"):
+        build.build_rgbd_set(tmp_path / "data", REPO / "scratch-set", progress=False)
+    assert not (REPO / "scratch-set").exists()
+
+
 @pytest.mark.shared_data
 def test_real_rgbd_set(data_root, tmp_path):
+    from service.datasets import labelled_depth_scenes
     from service.evaluation.build import build_rgbd_set
-    from service.evaluation.run import evaluate_rgbd
+    from service.evaluation.run import NO_TARGET_LABELLED, evaluate_rgbd
 
     index = build_rgbd_set(data_root, tmp_path / "rgbd", progress=False)
     dataset = read_rgbd_dataset(index.parent)
+    assert len(dataset) == 88  # 93 scenes without the 5 rendered Redwood frames
+    frames = {f.id: f for f in dataset.frames}
     people = [f for f in dataset.frames if f.persons]
-    assert len(people) == 9 and sum(len(f.persons) for f in people) == 12
-    # no positive frame has registered colour: the target metric must stay n/a
-    assert all(f.color is None for f in people)
+    assert len(people) == 54 and sum(len(f.persons) for f in people) == 84
+    per_family = {}
+    for f in people:
+        per_family[f.extra["family"]] = per_family.get(f.extra["family"], 0) + len(f.persons)
+    assert per_family == {"pcl": 1, "uva": 11, "uc3m breast": 44, "uc3m depth": 14, "skeltrack": 14}
+    # the new frames, with their persons: NiTE masks plus ours
+    assert frames["uc3m:depth/inside1"].extra["person_sources"] == ["box"]
+    assert frames["uc3m:depth/david_arnaud1"].extra["person_sources"] == ["nite", "nite"]
+    breast = [f for f in people if f.id.startswith("uc3m:breast/")]
+    assert len(breast) == 22 and all(f.extra["person_sources"] == ["nite", "box"] for f in breast)
+    assert {f.id for f in people if len(f.persons) == 2} >= {"skeltrack:1399145206", "skeltrack:82823944"}
+    assert not frames["uc3m:depth/empty_lab"].persons and not frames["uc3m:depth/empty_lab2"].persons
+    assert all(f.persons for f in dataset.frames if f.id.startswith("skeltrack:"))  # never negatives
+    # the written masks are the catalogue's, and lie on valid depth
+    scenes = {s.name: s for s in labelled_depth_scenes(data_root)}
+    for frame_id in ("uc3m:depth/david_arnaud1", "uc3m:breast/2013-10-05_15-46-35-989", "skeltrack:82823944"):
+        frame, masks = frames[frame_id].load()
+        expected = scenes[frame_id].persons(frame.depth)
+        assert len(masks) == len(expected)
+        for written, person in zip(masks, expected, strict=True):
+            assert (written == person.mask).all() and (frame.depth[written] > 0).all(), frame_id
+    # groups: recurring people share one
+    assert {f.group for f in dataset.frames if f.id.startswith("uc3m:breast/")} == {"uc3m:breast"}
+    assert {f.group for f in dataset.frames if f.id.startswith("uva:")} == {"uva"}
+    assert frames["uc3m:depth/inside1"].group == frames["uc3m:depth/juggling2"].group
+    # only the frames the shipped models were trained on are flagged in-sample
+    trained = {f.id for f in dataset.frames if f.extra["in_shipped_training"]}
+    assert len(trained) == 41 and not any(i.startswith(("uc3m:", "skeltrack:")) for i in trained)
+    # the uc3m frames have colour, but no target is labelled: the target metric stays n/a
+    assert all(f.color is not None for f in breast)
     evaluation = evaluate_rgbd(dataset, load_detector(mode="default"), progress=False)
     m = evaluation.metrics()
-    assert m.true_specific_person is None and m.target_note == NO_COLOUR_WITH_PEOPLE
-    assert sum(evaluation.stage_counts().values()) == 12
+    assert m.true_specific_person is None and m.target_note == NO_TARGET_LABELLED
+    assert sum(evaluation.stage_counts().values()) == 84
     assert m.n_human == sum(1 for p in evaluation.persons if p.domain is not None)
-    assert any("in-sample" in n for n in evaluation.notes)
+    assert any("41 of 88 frames" in n for n in evaluation.notes)

@@ -1,20 +1,35 @@
 """Adapters: labelled sets in the layout of :mod:`~service.evaluation.layout` built from the real
 data in ``../shared/data`` (see ``service.datasets``), into a folder the user chooses.
 
-- **RGB-D set** (:func:`build_rgbd_set`): every real depth frame of ``depth_scenes``: PCL's
-  ``person.pcd`` and the eight UvA frames with their persons from ``service/person_boxes.json``
-  (mask = the person's box ∩ its depth range, :meth:`PersonBox.mask`), the real negative scenes
-  (PCL Kinect rooms and grabber frames, the Open3D TUM, SUN and NYU frames) and the organized
-  mOSD tabletop scenes (negatives: objects only).  The rendered Redwood frames are left out.
-  No positive frame has registered colour (``person.pcd`` is depth only; the UvA colour is a
-  2592x1936 photo not registered to the depth), so no person is marked as a target and the
-  target metric is reported as n/a.  No floor is stored with any of these frames.
+- **RGB-D set** (:func:`build_rgbd_set`): every real depth frame of
+  :func:`~service.datasets.labelled_depth_scenes`, with every labelled person as a mask:
+
+  - PCL's ``person.pcd`` and the eight UvA frames, persons from ``service/person_boxes.json``
+    (mask = the person's box ∩ its depth range, :meth:`PersonBox.mask`);
+  - the 33 uc3m_people_rgbd frames with people (all with registered colour):
+    the NiTE user masks plus our boxes of ``service/person_boxes_uc3m_skeltrack.json`` for the
+    people NiTE misses (the man of ``depth/inside1``, the seated person at the right edge of
+    ``breast/*``); ``depth/empty_lab`` and ``depth/empty_lab2`` as negatives;
+  - the 12 skeltrack_depth frames, persons from our boxes (positives only: the recording cut
+    the background away, so they hold no negative scenery);
+  - the real negative scenes (PCL Kinect rooms and grabber frames, the Open3D TUM, SUN and NYU
+    frames) and the organized mOSD tabletop scenes (negatives: objects only).
+
+  The rendered Redwood frames are left out.  Each frame records its cross-validation ``group``
+  (:func:`~service.datasets.scene_group`: one per recorded scene or set of recurring people),
+  its ``family`` (``pcl``, ``uva``, ``mosd``, ``open3d``, ``uc3m depth``, ``uc3m breast``,
+  ``skeltrack``) and whether the shipped shape models were trained on it
+  (``in_shipped_training``: the scenes of ``depth_scenes``).  Of the frames with people only the
+  uc3m ones have registered colour, and no person is marked as a target yet, so the target
+  metric is reported as n/a.
+  No floor is stored with any of these frames.
 - **silhouette set** (:func:`build_silhouette_set`): the Penn-Fudan pedestrian masks (human),
   the MPEG-7 non-human shapes and the mOSD object masks (non-human), as ``fcm-people train``
   reads them.
 
-Much of this data is 'research use' or has no stated licence: it may be used for evaluation,
-never copied into the repository, so the builders refuse an output folder inside it.
+Much of this data is 'research use', LGPL with identifiable people, or has no stated licence: it
+may be used for evaluation, never copied into the repository, so the builders refuse an output
+folder inside it.
 """
 
 from __future__ import annotations
@@ -23,6 +38,7 @@ from pathlib import Path
 
 from service.datasets import (
     depth_scenes,
+    labelled_depth_scenes,
     mosd_object_silhouettes,
     mpeg7_silhouettes,
     pennfudan_silhouettes,
@@ -30,7 +46,7 @@ from service.datasets import (
 
 from .layout import FrameRecord, write_rgbd_dataset, write_silhouette_set
 
-__all__ = ["REPO", "build_rgbd_set", "build_silhouette_set", "check_outside_repo"]
+__all__ = ["REPO", "build_rgbd_set", "build_silhouette_set", "check_outside_repo", "scene_family"]
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -46,37 +62,64 @@ def check_outside_repo(out: Path) -> Path:
     return resolved
 
 
-def _group(name: str, has_people: bool) -> str:
-    if has_people:
-        return "people"
-    return "mosd" if name.startswith("mosd:") else "negatives"
+def scene_family(name: str) -> str:
+    """The data family of a scene name, for breaking results down: ``pcl``, ``uva``, ``mosd``,
+    ``open3d``, ``uc3m depth``, ``uc3m breast`` or ``skeltrack``."""
+    dataset, _, rest = name.partition(":")
+    if dataset == "uc3m":
+        return "uc3m " + rest.split("/", 1)[0]
+    return dataset
 
 
 def build_rgbd_set(root: Path, out: Path, *, progress: bool = True) -> Path:
-    """Write the RGB-D set of the shared data's real depth frames to ``out``; returns its index."""
+    """Write the RGB-D set of the shared data's real depth frames to ``out``.
+
+    Parameters
+    ----------
+    root : Path
+        The shared data folder (see :func:`service.datasets.data_root`).
+    out : Path
+        The set's folder, outside the repository (created if missing).
+    progress : bool
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    Path
+        The written ``dataset.json``.
+
+    Raises
+    ------
+    ValueError
+        If ``out`` lies inside the repository.
+    """
     from .run import Progress
 
     out = check_outside_repo(out)
-    scenes = [s for s in depth_scenes(root) if not s.synthetic]
+    trained_on = {s.name for s in depth_scenes(root) if not s.synthetic}
+    scenes = [s for s in labelled_depth_scenes(root) if not s.synthetic]
     bar = Progress(len(scenes), "dataset rgbd", enabled=progress)
     records = []
     for scene in scenes:
         frame = scene.load()
+        persons = scene.persons(frame.depth)
         records.append(
             FrameRecord(
                 id=scene.name,
                 frame=frame,
-                persons=[box.mask(frame.depth) for box in scene.person_boxes],
-                targets=[False] * len(scene.person_boxes),
-                notes=[box.note for box in scene.person_boxes],
-                group=_group(scene.name, scene.has_people),
+                persons=[p.mask for p in persons],
+                targets=[False] * len(persons),
+                notes=[p.note for p in persons],
+                group=scene.group,
                 source=str(scene.path.relative_to(root)),
                 licence=scene.licence,
                 synthetic=scene.synthetic,
                 extra={
                     "sensor": scene.sensor,
-                    # fcm-people train learns from every non-synthetic depth scene
-                    "in_shipped_training": True,
+                    "family": scene_family(scene.name),
+                    "person_sources": [p.source for p in persons],
+                    # fcm-people train learns from every non-synthetic scene of depth_scenes
+                    "in_shipped_training": scene.name in trained_on,
                 },
             )
         )
@@ -86,13 +129,18 @@ def build_rgbd_set(root: Path, out: Path, *, progress: bool = True) -> Path:
         records,
         name="shared-data-rgbd",
         description="Real depth frames of ../shared/data: PCL person.pcd and UvA frames (persons from "
-        "service/person_boxes.json, mask = box ∩ depth range), real negative scenes and mOSD "
-        "tabletop scenes.",
+        "service/person_boxes.json, mask = box ∩ depth range), uc3m_people_rgbd frames (NiTE masks "
+        "plus the persons of service/person_boxes_uc3m_skeltrack.json), skeltrack_depth frames "
+        "(persons from that file), real negative scenes and mOSD tabletop scenes.",
         notes=[
-            "no positive frame has registered colour (person.pcd is depth only, the UvA colour is not "
-            "registered): no target is labelled and the target metric is n/a",
+            "of the frames with people only the uc3m ones have registered colour, and no person is "
+            "marked as a target yet: the target metric is n/a",
             "no frame stores a floor: the detector uses the camera's -y as up",
-            "built by 'fcm-people dataset build'; research-use data: never copy into the repository",
+            "group = cross-validation group (frames of the same people or recording share one); "
+            "family = data family",
+            "skeltrack frames have their background cut away: positives only, never negatives",
+            "built by 'fcm-people dataset build'; research-use and LGPL data with identifiable "
+            "people: never copy into the repository",
         ],
     )
 

@@ -19,15 +19,23 @@ relative to the directory)::
         "color": "frames/0000/color.png" | null,   null: no registered colour
         "intrinsics": {"fx": 567.6, "fy": 567.6, "cx": 320, "cy": 240},
         "floor": [a, b, c, d] | null,              camera frame, metres (PCL's ground_coeffs)
-        "persons": [{"mask": "frames/0000/person-0.png", "target": false, "note": "..."}],
-        "group": "people",                         free text used to break results down
-        "source": "...", "licence": "...", "synthetic": false
+        "persons": [{"mask": "frames/0000/person-0.png", "target": false, "note": "...",
+                     "pixels": 64266}],
+        "group": "uva",                            cross-validation group, see below
+        "source": "...", "licence": "...", "synthetic": false,
+        ...                                        any other key is kept (LabelledFrame.extra)
       }]
     }
 
 A frame with ``"persons": []`` is a negative: every domain in it is non-human.  ``target``
 says whether the person wears the clothes being searched for (the paper's "specific person");
-it can only be scored on a frame with colour.
+it can only be scored on a frame with colour.  ``group`` names the frames that must share a
+cross-validation fold (the same people or the same recorded scene, e.g. ``"uva"`` for the eight
+frames of one man); results can also be broken down by it.  The builder of
+:mod:`~service.evaluation.build` adds ``family`` (the data family, e.g. ``"uc3m breast"``),
+``person_sources`` (per person: ``"box"`` for our box ∩ depth range, ``"nite"`` for a mask that
+came with the data), ``sensor`` and ``in_shipped_training`` (the shipped shape models were
+trained on the frame) to each frame.
 
 A **silhouette set** (the shape detector alone, no depth) is a directory with ``dataset.json``
 ``{"format": "fcm-people-silhouettes", "version": 1, "items": [{"mask": "masks/00000.png",
