@@ -1,6 +1,6 @@
 """Benchmark of the detection core (issue 2, item 8): prints figures, never asserts a time.
 
-    /work/venv/bin/python bench/bench_core.py [--runs 30] [--no-data] [--no-pcl] [--cprofile]
+    /work/venv/bin/python bench/bench_core.py [--runs 30] [--no-data] [--no-pcl] [--cprofile] [--stages]
 
 Single thread (OpenMP/BLAS/OpenCV pinned to one thread before numpy is imported).  For every
 real 640x480 frame: the per-stage timings of ``Detector.detect`` (the shipped models in
@@ -14,7 +14,9 @@ on 100 samples (80 features, 50/50), and PCL's people detector on the same frame
 Targets (issue 2): whole pipeline <= 5 ms per 640x480 frame, >= 6x faster than PCL's people
 detector on the same frame; training <= 1.5 ms for 100 samples.  Where a frame misses the
 target, the per-stage profile says where the time goes (``--cprofile`` adds cProfile's top
-entries).
+entries; ``--stages`` times the steps of the per-domain work one by one: the mask and upper-half
+pass, the resize, the dilation and border following, the resampling and the frame's FFT batch,
+the result contours, the JSON text and, for frames with colour, the fuzzy colour histograms).
 """
 
 from __future__ import annotations
@@ -268,6 +270,92 @@ def bench_resampling(detector: Detector, item: BenchFrame, runs: int) -> None:
     print(f"  descriptors of {len(indices)} domains: " + ", ".join(cells))
 
 
+def bench_stages(detector: Detector, item: BenchFrame, runs: int) -> None:
+    """The per-domain work of ``Detector.detect`` step by step (summed over the gated domains;
+    medians of ``runs`` calls of each step on its own, so they do not add up to the stage)."""
+    from service.core import _outline
+    from service.core.colour import domain_colour_histogram
+    from service.core.contour import dilated_outer_contour, outer_contour
+    from service.core.features import _resize_levels_top_left, domains_shape_features
+    from service.core.fourier import _resample_xy, descriptors_of_samples
+    from service.core.results import detection_to_json
+
+    config = detector.config
+    seg = segment_frame(item.frame, config)
+    indices = [int(i) for i in seg.gated]
+    if not indices or not config.normalised_rows or config.contour != "closed":
+        return
+    labels, height, stats = seg.labelling.labels, seg.height, seg.stats
+    boxes = [seg.box(i) for i in indices]
+    domains = [
+        (labels[y0 : y1 + 1, x0 : x1 + 1], height[y0 : y1 + 1, x0 : x1 + 1]) for x0, y0, x1, y1 in boxes
+    ]
+    thresholds = [0.5 * (float(stats.height_min[i]) + float(stats.height_max[i])) for i in indices]
+    masks, uppers, upper_boxes = [], [], []
+    for (box_labels, box_heights), i, threshold in zip(domains, indices, thresholds, strict=True):
+        mask, upper = np.empty(box_labels.shape, np.uint8), np.empty(box_labels.shape, np.uint8)
+        upper_boxes.append(
+            _outline.label_upper_pass(
+                box_labels, box_heights, int(stats.domain[i]), threshold, 255, mask, upper
+            )
+        )
+        masks.append(mask.view(bool))
+        uppers.append(upper)
+
+    def passes() -> None:
+        for (box_labels, box_heights), i, threshold, mask, upper in zip(
+            domains, indices, thresholds, masks, uppers, strict=True
+        ):
+            _outline.label_upper_pass(
+                box_labels, box_heights, int(stats.domain[i]), threshold, 255, mask.view(np.uint8), upper
+            )
+
+    def resize(upper: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+        left, top, width, rows = box
+        return _resize_levels_top_left(upper, config.normalised_rows / rows, top + rows, left + width)
+
+    resized = [resize(u, b) for u, b in zip(uppers, upper_boxes, strict=True)]
+    outline_of = lambda levels: dilated_outer_contour(levels, threshold=128, dilation_px=config.dilation_px)  # noqa: E731
+    outlines = [outline_of(levels) for levels in resized]
+    n = config.resample_points
+    samples = [_resample_xy(o, closed=True, step=config.resample_step_px, n_segments=n) for o in outlines]
+    x, y = np.array([s[0] for s in samples]), np.array([s[1] for s in samples])
+    detection = detector.detect(item.frame)
+    steps: list[tuple[str, Callable[[], object]]] = [
+        ("mask + upper half", passes),
+        ("resize", lambda: [resize(u, b) for u, b in zip(uppers, upper_boxes, strict=True)]),
+        ("dilate + trace", lambda: [outline_of(levels) for levels in resized]),
+        ("resample", lambda: [_resample_xy(o, closed=True, step=0.1, n_segments=n) for o in outlines]),
+        ("FFT batch", lambda: descriptors_of_samples(x, y, order=config.fourier_order)),
+        (
+            "descriptors",
+            lambda: domains_shape_features(
+                labels,
+                height,
+                boxes,
+                stats.domain[indices],
+                stats.height_min[indices],
+                stats.height_max[indices],
+                config,
+            ),
+        ),
+        ("result contours", lambda: [outer_contour(m, simplify=True) for m in masks]),
+        ("JSON text", lambda: detection_to_json(detection)),
+    ]
+    if item.frame.color is not None:
+        colour, lut = item.frame.color, detector.colour_lut
+        steps.append(
+            (
+                "colour histograms",
+                lambda: [
+                    domain_colour_histogram(colour, b, m, lut=lut) for b, m in zip(boxes, masks, strict=True)
+                ],
+            )
+        )
+    cells = [f"{name} {Figures.of(repeat(call, runs)).median:.3f}" for name, call in steps]
+    print(f"  steps of the {len(indices)} gated domains, ms: " + ", ".join(cells))
+
+
 def training_samples() -> tuple[np.ndarray, np.ndarray, str]:
     """100 samples, 80 features, 50 human / 50 non-human: real P-type descriptors of PennFudan
     and MPEG-7 silhouettes when the shared data is present, else two Gaussian clusters."""
@@ -349,6 +437,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--cprofile", action="store_true", help="cProfile top entries where a target is missed"
     )
+    parser.add_argument(
+        "--stages", action="store_true", help="time the steps of the per-domain work one by one"
+    )
     args = parser.parse_args(argv)
     runs = max(args.runs, 20)
 
@@ -367,6 +458,8 @@ def main(argv: list[str] | None = None) -> int:
     for item in items:
         ours[item.name] = bench_pipeline(detector, item, runs, reference.median, profile=args.cprofile)
         bench_resampling(detector, item, runs)
+        if args.stages:
+            bench_stages(detector, item, runs)
     bench_training(runs, reference.median)
     if not args.no_pcl:
         bench_pcl(items, ours, detector, runs)

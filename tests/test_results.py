@@ -20,13 +20,14 @@ def same_text(detection: Detection) -> None:
     assert detection_to_json(detection) == wire.encode_result(detection_to_dict(detection))
 
 
-@pytest.mark.parametrize("fixture", ["person.pcd", "office1"])
-def test_real_detections(fixture: str) -> None:
+@pytest.mark.parametrize(("fixture", "mode"), [("person.pcd", "default"), ("office1", "paper")])
+def test_real_detections(fixture: str, mode: str) -> None:
+    # office1 has no person: the default's checks leave no domain there, the paper's gate nine
     if fixture == "person.pcd":
         frame = frame_from_pcd(FIXTURES / "person.pcd")
     else:
         frame = office_frame()
-    detection = load_detector().detect(frame)
+    detection = load_detector(mode=mode).detect(frame)  # type: ignore[arg-type]
     assert detection.domains
     same_text(detection)
 
@@ -62,3 +63,23 @@ def test_targets_names_frame_ids_and_odd_contours() -> None:
     for frame_id in ("", 'robot/7 "front" ü'):
         same_text(Detection(domains=domains, timings={"total_ms": 1.234567}, frame_id=frame_id))
     same_text(Detection(domains=(), timings={}, frame_id="x"))
+
+
+def test_contour_text_is_json_dumps_of_the_lists() -> None:
+    # The compiled writer (_results.pyx) against json.dumps of the nested lists, for the int
+    # and float arrays a contour may be (floats are truncated, as astype(int) does).
+    import json
+
+    from service.core.results import _points_json
+
+    rng = np.random.default_rng(5)
+    extremes = np.array([[0, -1], [np.iinfo(np.int64).max, np.iinfo(np.int64).min], [-9, 10]], dtype=np.int64)
+    arrays = [extremes, np.zeros((0, 2), np.int32), np.array([[7, 3]], np.int16)]
+    for _ in range(50):
+        n = int(rng.integers(0, 400))
+        arrays.append(rng.integers(-(10**12), 10**12, (n, 2)))
+        arrays.append(rng.integers(-5, 700, (n, 2)).astype(np.int32))
+        arrays.append(rng.uniform(-1000, 1000, (n, 2)))
+    for points in arrays:
+        expected = json.dumps(points.astype(int).tolist(), separators=(",", ":"))
+        assert _points_json(points) == expected

@@ -76,10 +76,13 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from . import _colour
 
 __all__ = [
     "CATEGORICAL_COLOUR_NAMES",
@@ -89,6 +92,7 @@ __all__ = [
     "build_membership_lut",
     "ciede2000",
     "colour_memberships",
+    "domain_colour_histogram",
     "fuzzy_colour_histogram",
     "lut_flat_index",
     "srgb_to_lab",
@@ -150,6 +154,14 @@ _M_SRGB_TO_XYZ: Final[NDArray[np.float64]] = np.array(
 _XYZ_N_D65: Final[NDArray[np.float64]] = _M_SRGB_TO_XYZ.sum(axis=1)
 
 _N_COLOURS: Final[int] = len(CATEGORICAL_COLOUR_NAMES)
+
+_KERNEL_VERSION: Final[int] = 1
+if getattr(_colour, "KERNEL_VERSION", None) != _KERNEL_VERSION:
+    raise ImportError(
+        f"service/core/_colour is built from another version of _colour.pyx (kernel version "
+        f"{getattr(_colour, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
+        "'pip install -e .' (or 'pip install .')"
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -581,16 +593,108 @@ def fuzzy_colour_histogram(
         histogram: NDArray[np.float64] = mu.sum(axis=0) / K
         return histogram
     table = _check_lut(lut)
-    table_flat = table.reshape(-1, _N_COLOURS)
-    index = lut_flat_index(RGB, levels=table.shape[0])
-    # Gather the rows in cache-sized chunks and sum each with a matrix-vector product: about
-    # 3x faster than one gather of all K rows followed by ``sum(axis=0)``.
+    table_flat, levels, shift = _flat_table(table)
+    if table_flat.dtype not in (np.float32, np.float64):  # the kernel gathers these two
+        index = lut_flat_index(RGB, levels=levels)
+
+        def gather(rows: NDArray[np.floating], start: int) -> int:
+            n = min(len(rows), K - start)
+            np.take(table_flat, index[start : start + n], axis=0, out=rows[:n])
+            return n
+
+    else:
+        pixels_c = np.ascontiguousarray(RGB)
+
+        def gather(rows: NDArray[np.floating], start: int) -> int:
+            return int(_colour.gather_pixel_rows(pixels_c, table_flat, levels, shift, start, rows))
+
+    return _summed_rows(gather, K, table_flat.dtype)
+
+
+def _flat_table(table: NDArray[np.floating]) -> tuple[NDArray[np.floating], int, int]:
+    """The table as contiguous ``(levels**3, 13)`` rows, its levels, and the shift of
+    ``lut_flat_index`` (-1 when ``levels`` is not a power of two)."""
+    levels = table.shape[0]
+    flat = np.ascontiguousarray(table.reshape(-1, _N_COLOURS))
+    shift = 8 - (levels.bit_length() - 1) if levels & (levels - 1) == 0 else -1
+    return flat, levels, shift
+
+
+def _summed_rows(
+    gather: Callable[[NDArray[np.floating], int], int], K: int, dtype: np.dtype
+) -> NDArray[np.float64]:
+    """Steps 5-6 over table rows that ``gather(rows, start)`` writes, ``K`` pixels in all.
+
+    The rows are gathered in cache-sized chunks and each chunk summed with a matrix-vector
+    product: about 3x faster than one gather of all K rows followed by ``sum(axis=0)``.  (The
+    gather is a compiled loop, ``_colour.pyx``; the sums are numpy's, so the histogram is the
+    bytes that ``np.take`` of ``lut_flat_index`` rows gave.)
+    """
     chunk = min(K, _GATHER_CHUNK)
-    rows = np.empty((chunk, _N_COLOURS), dtype=table.dtype)
-    ones = np.ones(chunk, dtype=table.dtype)
+    rows = np.empty((chunk, _N_COLOURS), dtype=dtype)
+    ones = np.ones(chunk, dtype=dtype)
     histogram = np.zeros(_N_COLOURS, dtype=np.float64)
     for start in range(0, K, chunk):
-        n = min(chunk, K - start)
-        np.take(table_flat, index[start : start + n], axis=0, out=rows[:n])
+        n = gather(rows, start)
         histogram += ones[:n] @ rows[:n]
     return histogram / K
+
+
+def domain_colour_histogram(
+    colour: NDArray[np.uint8],
+    box: tuple[int, int, int, int],
+    mask: NDArray[np.bool_],
+    *,
+    m: float = 2.0,
+    lut: NDArray[np.floating] | None = None,
+) -> NDArray[np.float64]:
+    """``fuzzy_colour_histogram(colour[y0:y1 + 1, x0:x1 + 1][mask], m=m, lut=lut)`` of one domain,
+    without copying its pixels out of the frame.
+
+    Parameters
+    ----------
+    colour : ndarray of uint8, shape (H, W, 3)
+        The frame's colour image (sRGB, registered to the depth).
+    box : (x0, y0, x1, y1)
+        The domain's inclusive pixel box.
+    mask : ndarray of bool, shape (y1 - y0 + 1, x1 - x0 + 1)
+        The domain's pixels inside the box (at least one).
+
+    Returns
+    -------
+    histogram : ndarray of float64, shape (13,)
+        As :func:`fuzzy_colour_histogram` (the same bytes).
+
+    Notes
+    -----
+    Selecting a three-channel crop's pixels with a boolean mask costs numpy ~30 ns a pixel
+    (~1 ms for a person 3 m away); with the table the kernel reads them where they are.
+    """
+    x0, y0, x1, y1 = box
+    image = _check_rgb(colour, "colour")
+    crop = image[y0 : y1 + 1, x0 : x1 + 1]
+    if image.ndim != 3 or mask.shape != crop.shape[:2] or mask.dtype != np.bool_:
+        raise ValueError(
+            f"colour must be (H, W, 3) and mask boolean of the box's shape {crop.shape[:2]}, got "
+            f"{image.shape} and {mask.dtype} {mask.shape}"
+        )
+    table_flat, levels, shift = _flat_table(_check_lut(lut)) if lut is not None else (None, 0, 0)
+    if (
+        table_flat is None
+        or table_flat.dtype not in (np.float32, np.float64)
+        or crop.strides[1:] != (3, 1)
+        or mask.strides[1] != 1
+    ):
+        return fuzzy_colour_histogram(crop[mask], m=m, lut=lut)
+    K = int(np.count_nonzero(mask))
+    if K == 0:
+        raise ValueError("pixels: the domain has no pixels (K = 0); its colour histogram is undefined")
+    inside = mask.view(np.uint8)
+    position = 0
+
+    def gather(rows: NDArray[np.floating], start: int) -> int:
+        nonlocal position
+        position, filled = _colour.gather_masked_rows(crop, inside, table_flat, levels, shift, position, rows)
+        return int(filled)
+
+    return _summed_rows(gather, K, table_flat.dtype)

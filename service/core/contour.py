@@ -13,6 +13,14 @@ where it starts; decided here (see ``DetectorConfig.contour``):
   outline against 0.41 with the closed one on real depth negatives (doors, cupboards).
 
 Contours are ``(K, 2)`` arrays of ``[x, y]`` pixel coordinates.
+
+Speed (issue 2): the border following and the dilation run in a compiled kernel
+(``_outline.pyx``) that finds the mask's 8-connected parts over its runs and traces the outer
+border of the largest exactly as ``cv2.findContours`` traces it, without OpenCV's copies of the
+image: a few microseconds for a domain's outline where OpenCV took 30-100 us.  Two parts of
+exactly the same area are left to OpenCV (its order decides which is "the largest").
+``tests/test_outline_kernel.py`` checks the kernel against OpenCV on random masks and on every
+gated domain of the real frames.
 """
 
 from __future__ import annotations
@@ -20,9 +28,26 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from . import _outline
 from .config import ContourKind
 
-__all__ = ["ContourError", "dilate", "outer_contour", "shape_outline", "signed_area", "upper_half"]
+__all__ = [
+    "ContourError",
+    "dilate",
+    "dilated_outer_contour",
+    "outer_contour",
+    "shape_outline",
+    "signed_area",
+    "upper_half",
+]
+
+_KERNEL_VERSION = 1
+if getattr(_outline, "KERNEL_VERSION", None) != _KERNEL_VERSION:
+    raise ImportError(
+        f"service/core/_outline is built from another version of _outline.pyx (kernel version "
+        f"{getattr(_outline, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
+        "'pip install -e .' (or 'pip install .')"
+    )
 
 
 class ContourError(ValueError):
@@ -33,6 +58,14 @@ def _as_uint8(mask: np.ndarray) -> np.ndarray:
     """A boolean or 0/1 mask as contiguous ``uint8`` without copying when possible."""
     mask = np.ascontiguousarray(mask)
     return mask.view(np.uint8) if mask.dtype == np.bool_ else mask.astype(np.uint8)
+
+
+def _uint8_rows(mask: np.ndarray) -> np.ndarray:
+    """A 2-D boolean or ``uint8`` mask as ``uint8`` whose rows are contiguous (a view of a box
+    of a larger mask stays a view), anything else as ``_as_uint8``: what the kernels take."""
+    if mask.dtype in (np.bool_, np.uint8) and mask.strides[1] == 1 and mask.strides[0] >= mask.shape[1]:
+        return mask.view(np.uint8)
+    return _as_uint8(mask)
 
 
 def _pad(mask: np.ndarray, width: int) -> np.ndarray:
@@ -52,14 +85,30 @@ def signed_area(contour: np.ndarray) -> float:
     return float(cv2.contourArea(contour.reshape(-1, 1, 2).astype(np.int32), oriented=True))
 
 
-def outer_contour(mask: np.ndarray, *, simplify: bool = False) -> np.ndarray:
+def outer_contour(
+    mask: np.ndarray, *, simplify: bool = False, offset: tuple[int, int] = (0, 0)
+) -> np.ndarray:
     """Outer boundary of the largest connected part of ``mask``, int32 ``(K, 2)`` ``[x, y]``.
 
     Starts at the top-most, then left-most boundary pixel and runs clockwise on screen.
-    ``simplify`` keeps only the corners of straight runs (``CHAIN_APPROX_SIMPLE``).
+    ``simplify`` keeps only the corners of straight runs (``CHAIN_APPROX_SIMPLE``).  ``offset``
+    ``(x0, y0)`` is added to every point (a box's corner: the contour in the image's pixels).
     """
     if mask.ndim != 2:
         raise ContourError(f"mask must be 2-D, got shape {mask.shape}")
+    x0, y0 = offset
+    # The kernel traces the largest part as OpenCV does (OpenCV decides a tie, see the kernel).
+    components, contour = _outline.mask_outline(_uint8_rows(mask), not simplify, x0, y0)
+    if components == 0:
+        raise ContourError("mask is empty: no contour")
+    if contour is not None:
+        return contour
+    contour = _opencv_outer_contour(mask, simplify=simplify)
+    return contour + np.array([x0, y0], dtype=np.int32) if offset != (0, 0) else contour
+
+
+def _opencv_outer_contour(mask: np.ndarray, *, simplify: bool) -> np.ndarray:
+    """``outer_contour`` by ``cv2.findContours`` (the reference; used for masks of several parts)."""
     method = cv2.CHAIN_APPROX_SIMPLE if simplify else cv2.CHAIN_APPROX_NONE
     # cv2.findContours frames the image with one zero pixel itself (cv::findContours calls
     # copyMakeBorder, OpenCV >= 3.2; checked on 5.1), so pixels on the mask's border are traced
@@ -74,6 +123,29 @@ def outer_contour(mask: np.ndarray, *, simplify: bool = False) -> np.ndarray:
         points = points[::-1]
     start = int(np.argmin(points[:, 1].astype(np.int64) * (mask.shape[1] + 2) + points[:, 0]))
     return np.concatenate([points[start:], points[:start]]).astype(np.int32, copy=False)
+
+
+def dilated_outer_contour(levels: np.ndarray, *, threshold: int, dilation_px: int) -> np.ndarray:
+    """``outer_contour`` of ``levels >= threshold`` dilated by a ``dilation_px`` square (§5.2),
+    in the pixels of ``levels`` (the dilation may reach outside them: nothing is clipped).
+
+    ``levels`` is a 2-D ``uint8`` (or boolean, with ``threshold`` 1) image: a resized mask's grey
+    levels (threshold 128) or a mask.  The same points as ``outer_contour(dilate(pad(levels >=
+    threshold, dilation_px + 2), dilation_px)) - (dilation_px + 2)``, computed in one kernel call.
+    """
+    if levels.ndim != 2:
+        raise ContourError(f"mask must be 2-D, got shape {levels.shape}")
+    if not 1 <= threshold <= 255:
+        raise ValueError(f"threshold must be in 1..255, got {threshold}")
+    image = _uint8_rows(levels)
+    components, contour = _outline.dilated_outline(image, threshold, dilation_px)
+    if components == 0:
+        raise ContourError("upper half is empty: no contour")
+    if contour is not None:
+        return contour
+    margin = dilation_px + 2
+    padded = _pad(image >= threshold, margin)
+    return _opencv_outer_contour(dilate(padded, dilation_px), simplify=False) - margin
 
 
 def _longest_false_run(flags: np.ndarray) -> tuple[int, int]:
@@ -104,12 +176,10 @@ def shape_outline(
         raise ContourError(
             f"domain and upper-half masks differ in shape: {domain_mask.shape} vs {upper_mask.shape}"
         )
-    if not upper_mask.any():
-        raise ContourError("upper half is empty: no contour")
-    margin = dilation_px + 2
-    contour = outer_contour(dilate(_pad(upper_mask, margin), dilation_px)) - margin
+    contour = dilated_outer_contour(upper_mask, threshold=1, dilation_px=dilation_px)
     if kind == "closed":
         return contour
+    margin = dilation_px + 2
     lower = _pad(domain_mask & ~upper_mask, margin)
     near_cut = dilate(lower, 2 * dilation_px + 3)
     on_cut = near_cut[contour[:, 1] + margin, contour[:, 0] + margin]

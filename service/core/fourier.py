@@ -19,7 +19,17 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["p_type_descriptors", "resample_curve"]
+from . import _fourier
+
+__all__ = ["descriptors_of_samples", "p_type_descriptors", "resample_curve"]
+
+_KERNEL_VERSION = 1
+if getattr(_fourier, "KERNEL_VERSION", None) != _KERNEL_VERSION:
+    raise ImportError(
+        f"service/core/_fourier is built from another version of _fourier.pyx (kernel version "
+        f"{getattr(_fourier, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
+        "'pip install -e .' (or 'pip install .')"
+    )
 
 # Speed (issue 2): with n = 256 the descriptors of a closed outline of ~250 pixels cost 70 us,
 # most of it numpy's per-call overhead (np.diff twice, np.vstack, the whole spectrum divided by
@@ -29,6 +39,14 @@ __all__ = ["p_type_descriptors", "resample_curve"]
 # cheaper calls: 39 us on that outline.  With the paper's delta = 0.1 px (n ~ 10 x the outline
 # length) np.fft.fft dominates, unchanged: n = 10441 = 53 x 197 takes 1.0 ms (Bluestein), n = 4611
 # = 3 x 29 x 53 0.08 ms.
+#
+# Speed, continued: the resampling of a pixel outline (int32, steps to one of the 8 neighbours,
+# as contour.py makes them) is a compiled kernel with numpy's arithmetic (``_fourier.pyx``: 3-9 us
+# where numpy took ~35 us), and eqs 1-3 after it are written for a batch of curves with one
+# number of segments, so that the detector makes one FFT call per frame
+# (``descriptors_of_samples``).  numpy computes every row of such a batch as it computes the row
+# alone (the same loops over the same values), which ``tests/test_fourier_kernel.py`` checks bit
+# for bit.
 
 
 @lru_cache(maxsize=16)
@@ -44,6 +62,10 @@ def _resample_xy(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``x`` and ``y`` of ``resample_curve`` as two ``(n + 1,)`` arrays."""
     given = np.asarray(points)
+    if given.dtype == np.int32 and given.ndim == 2 and given.shape[1] == 2:
+        resampled = _fourier.resample(np.ascontiguousarray(given), closed, step, n_segments)
+        if resampled is not None:  # a pixel outline (steps of at most one pixel)
+            return resampled
     curve = given.astype(np.float64, copy=False)
     if curve.ndim != 2 or curve.shape[1] != 2:
         raise ValueError(f"curve must have shape (K, 2) of [x, y], got {curve.shape}")
@@ -97,11 +119,20 @@ def p_type_descriptors(
     if n <= 2 * order:
         # Fewer segments than coefficients: resample finer so every c(k) is defined.
         x, y = _resample_xy(points, closed=closed, step=step, n_segments=2 * order + 1)
-        n = len(x) - 1
+    return descriptors_of_samples(x[np.newaxis], y[np.newaxis], order=order)[0]
+
+
+def descriptors_of_samples(x: np.ndarray, y: np.ndarray, *, order: int) -> np.ndarray:
+    """Eqs 1-3 for curves already resampled into ``n`` equal segments: ``x`` and ``y`` are
+    ``(D, n + 1)`` (one curve a row, as ``resample_curve`` gives them), ``n > 2 * order``.
+
+    Returns ``(D, 4 * order)``, each row laid out as ``p_type_descriptors``.
+    """
+    n = x.shape[1] - 1
     z = x + 1j * y  # eq 1
-    dz = z[1:] - z[:-1]
-    delta = float(np.sum(np.abs(dz))) / n
-    w = dz / delta  # eq 2
+    dz = z[:, 1:] - z[:, :-1]
+    delta = np.abs(dz).sum(axis=1) / n
+    w = dz / delta[:, np.newaxis]  # eq 2
     # eq 3 for k = 0 .. n-1 (k < 0 wraps to n + k); only the 2N kept orders are divided by n.
-    c = np.fft.fft(w)[_orders(order) % n] / n
-    return np.concatenate([c.real, c.imag])
+    c = np.fft.fft(w, axis=1)[:, _orders(order) % n] / n
+    return np.concatenate([c.real, c.imag], axis=1)

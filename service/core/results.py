@@ -9,7 +9,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from . import _results
+
 __all__ = ["Detection", "Domain", "TargetMatch", "detection_to_dict", "detection_to_json"]
+
+_KERNEL_VERSION = 1
+if getattr(_results, "KERNEL_VERSION", None) != _KERNEL_VERSION:
+    raise ImportError(
+        f"service/core/_results is built from another version of _results.pyx (kernel version "
+        f"{getattr(_results, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
+        "'pip install -e .' (or 'pip install .')"
+    )
 
 
 class TargetMatch(NamedTuple):
@@ -110,9 +120,8 @@ def _json(value: Any) -> str:
 
 
 def _points_json(points: np.ndarray) -> str:
-    """``[[x,y],...]`` of an int ``(K, 2)`` array, in one C-level ``%`` format of all its numbers."""
-    flat = np.asarray(points).astype(np.int64).ravel().tolist()
-    return "[" + ("[%d,%d]," * (len(flat) // 2))[:-1] % tuple(flat) + "]"
+    """``[[x,y],...]`` of an int ``(K, 2)`` array (as ``astype(int)``), written by a kernel."""
+    return _results.points_json(np.ascontiguousarray(np.asarray(points).astype(np.int64).reshape(-1, 2)))
 
 
 def detection_to_json(detection: Detection) -> bytes:
@@ -122,8 +131,9 @@ def detection_to_json(detection: Detection) -> bytes:
 
     Through nested lists and ``json.dumps`` the contours were most of the cost: 2.0-2.6 ms for
     office1's 9 domains (4000 contour points, 40 kB), of which 0.5 ms were garbage collections
-    set off by the 8000 small lists; this takes 0.8 ms (``tests/test_results.py`` checks the
-    text is the same).
+    set off by the 8000 small lists; one ``%`` format per contour took that to 0.8 ms, and the
+    compiled writer of ``_results.pyx`` to ~0.15 ms (``tests/test_results.py`` checks the text
+    is the same).
     """
     domains = ",".join(
         _json(_domain_fields(d))[:-1] + ',"contour":' + _points_json(d.contour) + "}"
