@@ -3,10 +3,44 @@
 #   docker build -t fcm-people .
 #   docker run --rm -p 8000:8000 -p 7447:7447 fcm-people
 #
-# Python dependencies come from PyPI, or -- when docker/wheelhouse/ holds wheels -- from there only
-# (pip --no-index), for machines where the build cannot reach an index.  Same file either way.
-# The wheelhouse is bind-mounted into the RUN steps (BuildKit: the default builder since Docker 23;
-# DOCKER_BUILDKIT=1 on older engines), so its wheels never become an image layer.
+# Two stages: "build" compiles the Cython kernels (service/core/*.pyx) into a wheel of the project
+# (gcc, Cython and setuptools live there only); the runtime image gets the dependencies and that
+# wheel, so it holds the built modules and no compiler, Cython or C source.
+#
+# Python packages come from PyPI, or -- when docker/wheelhouse/ holds wheels -- from there only
+# (pip --no-index), for machines where the build cannot reach an index; docker/fetch-wheels.sh
+# puts the dependencies and the build requirements (setuptools, Cython) there.  Same file either
+# way.  The wheelhouse and the built wheel are bind-mounted into the RUN steps (BuildKit: the
+# default builder since Docker 23; DOCKER_BUILDKIT=1 on older engines), so they never become an
+# image layer.
+
+# --- build stage: the project's wheel, with the compiled kernels ------------------------------
+FROM python:3.11-slim AS build
+
+ENV PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+# a C compiler and the C library's headers (Python's headers come with the python image)
+RUN set -eu; \
+    apt-get update; \
+    DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends gcc libc6-dev; \
+    rm -rf /var/lib/apt/lists/*
+COPY pyproject.toml setup.py README.md LICENSE /src/
+COPY service/ /src/service/
+COPY client/ /src/client/
+# pip builds in an isolated environment with [build-system]'s requirements, from the wheelhouse
+# when it has wheels (pip passes --no-index and --find-links on to that environment)
+RUN --mount=type=bind,source=docker/wheelhouse,target=/wheels \
+    set -eu; \
+    if ls /wheels/*.whl >/dev/null 2>&1; then \
+        echo "building the kernels with setuptools and Cython from the wheelhouse"; \
+        pip wheel --no-deps --no-index --find-links /wheels --wheel-dir /dist /src; \
+    else \
+        echo "building the kernels with setuptools and Cython from the package index"; \
+        pip wheel --no-deps --wheel-dir /dist /src; \
+    fi; \
+    ls /dist/fcm_people-*.whl
+
+# --- runtime image ------------------------------------------------------------------------------
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -28,24 +62,18 @@ RUN --mount=type=bind,source=docker/wheelhouse,target=/wheels \
     else \
         echo "installing from the package index"; \
         pip install -r /src/requirements.txt; \
-    fi
-
-# --- the project itself, without dependencies; models at a fixed path
-COPY README.md LICENSE /src/
-COPY service/ /src/service/
-COPY client/ /src/client/
-COPY models/ /opt/fcm-people/models/
-RUN --mount=type=bind,source=docker/wheelhouse,target=/wheels \
-    set -eu; \
-    if ls /wheels/*.whl >/dev/null 2>&1; then \
-        pip install --no-deps --no-index --find-links /wheels /src; \
-    else \
-        pip install --no-deps /src; \
     fi; \
-    rm -rf /src; \
+    rm -rf /src
+
+# --- the project: the wheel built above, without dependencies; models at a fixed path
+COPY models/ /opt/fcm-people/models/
+RUN --mount=type=bind,from=build,source=/dist,target=/dist \
+    set -eu; \
+    pip install --no-deps --no-index /dist/fcm_people-*.whl; \
     useradd --system --uid 10001 --user-group --no-create-home --home-dir /nonexistent fcm; \
     mkdir -p /opt/fcm-people/models/targets; \
     chown fcm:fcm /opt/fcm-people/models/targets; \
+    python -c 'import service.core.labelling'; \
     fcm-people --help >/dev/null
 
 USER fcm

@@ -8,9 +8,11 @@
 # Needs root (it installs Debian's docker.io and debootstrap when missing and starts its own
 # dockerd) and the Debian mirror named in apt's sources.  No image registry is needed: the base
 # image python:3.11-slim is made locally with debootstrap when the engine does not have it
-# (cached in $FCM_DOCKER_CACHE, default /var/cache/fcm-people), and the Python dependencies are
-# downloaded on the host into the build context's docker/wheelhouse/ (the Dockerfile then installs
-# them with pip --no-index).  Everything it starts -- dockerd, containers, images -- goes on exit.
+# (cached in $FCM_DOCKER_CACHE, default /var/cache/fcm-people), and the Python dependencies and
+# build requirements are downloaded on the host into the build context's docker/wheelhouse/ (the
+# Dockerfile then installs them, and compiles the kernels in its build stage, with pip --no-index).
+# It checks that the runtime image holds the compiled kernels and no compiler, Cython or C source.
+# Everything it starts -- dockerd, containers, images -- goes on exit.
 #
 # Environment: PYTHON (host interpreter with the project installed, default python),
 # FCM_DOCKER_CACHE, FCM_DOCKER_COMPOSE (1: also test compose.yaml; default 0),
@@ -23,7 +25,7 @@ PYTHON="${PYTHON:-python}"
 CACHE="${FCM_DOCKER_CACHE:-/var/cache/fcm-people}"
 COMPOSE_CHECK="${FCM_DOCKER_COMPOSE:-0}"
 BASE_IMAGE="python:3.11-slim"
-BASE_RECIPE="bookworm-minbase-python3-v1"  # bump when the stand-in recipe below changes
+BASE_RECIPE="bookworm-minbase-python3-headers-v2"  # bump when the stand-in recipe below changes
 RUN_ID="fcmci$$"
 IMAGE="fcm-people:${RUN_ID}"
 
@@ -207,6 +209,14 @@ else
         # installs as root there, PEP 668 does not apply, Debian's own python3 stays untouched)
         "${in_root[@]}" /usr/bin/python3 -m venv /usr/local || die "python3 -m venv /usr/local failed in the rootfs"
         "${in_root[@]}" /usr/local/bin/python -c 'import sys; assert sys.version_info[:2] == (3, 11), sys.version'
+        # Python's headers, which the official image has (the build stage compiles the kernels
+        # against them): the files of Debian's libpython3.11-dev alone, not its -dev dependencies
+        # (libc6-dev and more), so that the runtime image gains nothing a compiler would use
+        "${in_root[@]}" sh -c 'cd /tmp && apt-get download -qq libpython3.11-dev 2>/dev/null \
+            && dpkg-deb -x libpython3.11-dev_*.deb /tmp/dev && cp -a /tmp/dev/usr/include/. /usr/include/ \
+            && rm -rf /tmp/dev /tmp/libpython3.11-dev_*.deb' || die "could not add Python's headers to the rootfs"
+        "${in_root[@]}" /usr/local/bin/python -c 'import os, sysconfig; assert os.path.isfile(os.path.join(sysconfig.get_path("include"), "Python.h"))' \
+            || die "no Python.h where the rootfs's python looks for it"
         "${in_root[@]}" apt-get clean
         rm -rf "$rootfs"/var/lib/apt/lists/* "$rootfs"/var/cache/apt/*.bin "$rootfs"/etc/resolv.conf \
             "$rootfs"/etc/hostname "$rootfs"/tmp/* "$rootfs"/var/log/*.log
@@ -230,7 +240,8 @@ phase "wheelhouse (host pip download)"
 # a copy of the build context, so that the work tree never holds the downloaded wheels
 CONTEXT="$TMP/context"
 mkdir -p "$CONTEXT"
-cp -a Dockerfile .dockerignore compose.yaml pyproject.toml README.md LICENSE service client models docker "$CONTEXT"/
+cp -a Dockerfile .dockerignore compose.yaml pyproject.toml setup.py README.md LICENSE service client models docker \
+    "$CONTEXT"/
 rm -f "$CONTEXT"/docker/wheelhouse/*.whl
 PYTHON="$PYTHON" timeout 600 bash docker/fetch-wheels.sh "$CONTEXT/docker/wheelhouse" \
     || die "could not download the dependencies' wheels (Python 3.11, manylinux x86-64) on the host"
@@ -240,10 +251,33 @@ phase "docker build"
 DOCKER_BUILDKIT=1 timeout 900 "$DOCKER" build --progress=plain \
     --label "fcm-people-ci=${RUN_ID}" -t "$IMAGE" "$CONTEXT" >"$TMP/build.log" 2>&1 \
     || { tail -n 40 "$TMP/build.log" >&2; die "docker build failed (end of its log above)"; }
-grep -E '^#[0-9]+ [0-9.]+ installing from the (wheelhouse|package index)' "$TMP/build.log" | head -n 1 | sed -E 's/^#[0-9]+ [0-9.]+ /build: /' || true
+grep -E '^#[0-9]+ [0-9.]+ (building the kernels|installing) (with setuptools and Cython )?from the (wheelhouse|package index)' \
+    "$TMP/build.log" | sed -E 's/^#[0-9]+ [0-9.]+ /build: /' | sort -u || true
 "$DOCKER" history --format '{{.Size}}\t{{.CreatedBy}}' "$IMAGE" | awk -F'\t' '$1 !~ /^0B/ { printf "  layer %8s  %.90s\n", $1, $2 }' 
 echo "image ${IMAGE}: $("$DOCKER" image inspect -f '{{.Size}}' "$IMAGE" | awk '{ printf "%.0f MB", $1 / 1e6 }'), user $("$DOCKER" image inspect -f '{{.Config.User}}' "$IMAGE")"
 [[ "$("$DOCKER" image inspect -f '{{.Config.User}}' "$IMAGE")" != "" ]] || die "the image runs as root"
+# the compiled kernels (service/core/*.pyx), built in the build stage, and nothing of the build:
+# no compiler, no Cython, no C source
+shipped=$("$DOCKER" run --rm --entrypoint python "$IMAGE" -c '
+import importlib, importlib.util, pathlib, shutil, service.core
+import service.core.labelling  # refuses a kernel built from another _segment.pyx
+core = pathlib.Path(service.core.__file__).parent
+kernels = [importlib.import_module(f"service.core.{p.stem}").__file__ for p in sorted(core.glob("*.pyx"))]
+tools = [name for name in ("cc", "gcc", "x86_64-linux-gnu-gcc", "cython") if shutil.which(name)]
+print(" ".join(pathlib.Path(k).name for k in kernels) or "-")
+print(" ".join(k for k in kernels if not k.endswith(".so")) or "-")
+print(" ".join(tools) or "-")
+print("Cython" if importlib.util.find_spec("Cython") else "-")
+print(" ".join(str(p) for p in core.rglob("*.c")) or "-")
+') || die "the image cannot import its compiled kernels"
+{ read -r kernels; read -r uncompiled; read -r tools; read -r cython; read -r csource; } <<<"$shipped"
+echo "kernels in ${IMAGE}: ${kernels}"
+[[ "$kernels" == *_segment.* ]] || die "no service.core._segment in the image"
+[[ "$uncompiled" == - ]] || die "kernels that are not compiled modules: ${uncompiled}"
+[[ "$tools" == - ]] || die "the runtime image has a compiler or Cython on PATH: ${tools}"
+[[ "$cython" == - ]] || die "the runtime image has Cython installed"
+[[ "$csource" == - ]] || die "the runtime image has C sources: ${csource}"
+echo "runtime image: no compiler, no Cython, no C source"
 
 # ------------------------------------------------------------------------------------------------
 phase "run the container, wait until healthy"
