@@ -77,6 +77,7 @@ __all__ = [
     "mosd_object_silhouettes",
     "mpeg7_silhouettes",
     "pennfudan_silhouettes",
+    "scene_family",
     "scene_group",
     "skeltrack_scenes",
     "uc3m_depth_mm",
@@ -306,6 +307,9 @@ class PersonBox:
 
     The person's pixels are the depth pixels inside ``[x0, x1] x [y0, y1]`` (inclusive, x right,
     y down) whose depth lies in ``[z_min_mm, z_max_mm]`` (inclusive); see :meth:`mask`.
+    ``partial`` marks a person whose head and shoulders are not both in the depth image (cut
+    by the view, out of the sensor's range or without a reading): evaluation scores them as
+    don't care, and training learns from neither their domain nor its absence.
     """
 
     x0: int
@@ -317,6 +321,7 @@ class PersonBox:
     cut_sides: frozenset[str] = frozenset()
     pixels: int = 0
     note: str = ""
+    partial: bool = False
 
     def __post_init__(self) -> None:
         if not (0 <= self.x0 <= self.x1 and 0 <= self.y0 <= self.y1):
@@ -359,6 +364,7 @@ class PersonMask:
     mask: np.ndarray
     source: str
     note: str = ""
+    partial: bool = False  # head and shoulders not both in depth: don't care (PersonBox.partial)
 
 
 @dataclass(frozen=True)
@@ -439,7 +445,7 @@ class DepthScene:
                 out.append(
                     PersonMask(mask, "nite", f"NiTE user mask {k + 1} of {len(masks)} (in label order)")
                 )
-        out += [PersonMask(box.mask(depth), "box", box.note) for box in self.person_boxes]
+        out += [PersonMask(box.mask(depth), "box", box.note, box.partial) for box in self.person_boxes]
         return out
 
 
@@ -466,6 +472,7 @@ def load_person_boxes(path: PathLike = PERSON_BOXES_PATH) -> dict[str, tuple[Per
                     cut_sides=frozenset(person.get("cut_sides", ())),
                     pixels=int(person.get("pixels", 0)),
                     note=str(person.get("note", "")),
+                    partial=bool(person.get("partial", False)),
                 )
             )
         out[name] = tuple(boxes)
@@ -503,6 +510,15 @@ _GROUP_PREFIXES = (
     ("uc3m:breast/", "uc3m:breast"),  # the same woman and the same seated person in all 22
     ("uc3m:depth/inside1", "uc3m:depth/juggling"),  # the juggler's green T-shirt: very probably him
 )
+
+
+def scene_family(name: str) -> str:
+    """The data family of a scene name, for breaking results down: ``pcl``, ``uva``, ``mosd``,
+    ``open3d``, ``uc3m depth``, ``uc3m breast`` or ``skeltrack``."""
+    dataset, _, rest = name.partition(":")
+    if dataset == "uc3m":
+        return "uc3m " + rest.split("/", 1)[0]
+    return dataset
 
 
 def scene_group(name: str) -> str:

@@ -73,6 +73,19 @@ class Sample:
     source: str
     group: str
     kind: str  # "silhouette" or "depth"
+    frame: str = ""  # depth: the scene it was segmented from
+    person: int = -1  # depth: the labelled person it matches (IoU >= 0.5), -1 for none
+
+
+@dataclass(frozen=True)
+class DepthFrame:
+    """A labelled depth frame as the person-level report counts it: how many persons a
+    detector must find in it (the partial ones are don't care) and whether it shows nobody."""
+
+    name: str
+    group: str
+    required_persons: tuple[int, ...]
+    negative: bool
 
 
 @dataclass(frozen=True)
@@ -86,8 +99,9 @@ class TrainingMethod:
     each class is clustered on its own by FCM with ``prototype_fuzziness`` (an m near 1: with
     m = 1.6 the prototypes of 80-dimensional data collapse onto the class mean, measured) and
     all centres classify together (a sample's human membership is the sum of its eq-8
-    memberships to the human centres).  ``threshold`` is ``"paper"`` (0.51) or ``"best"``
-    (the cross-validated optimum on the training data).
+    memberships to the human centres).  ``threshold`` is ``"paper"`` (0.51), ``"best"`` (the
+    cross-validated optimum of balanced accuracy over all samples) or ``"persons"`` (the
+    cross-validated optimum of :func:`best_person_threshold` over the depth frames).
     """
 
     name: str
@@ -97,7 +111,7 @@ class TrainingMethod:
     human_prototypes: int = 1
     non_human_prototypes: int = 1
     prototype_fuzziness: float = 1.1
-    threshold: str = "paper"
+    threshold: str = "paper"  # "paper" (0.51), "best" (domains) or "persons" (person level)
 
     @classmethod
     def paper(cls) -> TrainingMethod:
@@ -158,33 +172,67 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def depth_domain_samples(root: Path, config: DetectorConfig, *, progress: Progress = _quiet) -> list[Sample]:
-    """Features of every gated domain segmented from the real depth frames.
+    """Features of every gated domain segmented from the real depth frames (see :func:`depth_set`)."""
+    return depth_set(root, config, progress=progress)[0]
 
-    A domain is human when its mask overlaps one of the frame's annotated persons with
-    IoU >= 0.5 (``service/person_boxes.json``), non-human otherwise.  Rendered (synthetic)
-    frames are left out.
+
+def depth_set(
+    root: Path, config: DetectorConfig, *, progress: Progress = _quiet
+) -> tuple[list[Sample], list[DepthFrame]]:
+    """The gated domains of every labelled real depth frame (``labelled_depth_scenes``: PCL, UvA,
+    uc3m, skeltrack, the negatives; not the rendered ones), segmented as the detector does
+    (the floor fitted where none is given, person candidates, the size gate and the person
+    checks of ``config``), and the frames themselves.
+
+    A domain is human when its mask overlaps a labelled person with IoU >= 0.5 and non-human
+    when it overlaps none; a domain on a partial person (``PersonBox.partial``: head and
+    shoulders not both in depth) is left out.  Each sample's ``group`` is its scene's
+    cross-validation group (the same people or scene share one: ``scene_group``).
     """
-    from service.datasets import depth_scenes
+    from service.datasets import labelled_depth_scenes
 
-    scenes = [s for s in depth_scenes(root) if not s.synthetic]
+    scenes = [s for s in labelled_depth_scenes(root) if not s.synthetic]
     samples: list[Sample] = []
+    frames: list[DepthFrame] = []
     for n, scene in enumerate(scenes, 1):
         frame = scene.load()
         seg = segment_frame(frame, config)
-        persons = [box.mask(frame.depth) for box in scene.person_boxes]
+        persons = scene.persons(frame.depth)
+        frames.append(
+            DepthFrame(
+                scene.name,
+                scene.group,
+                tuple(k for k, p in enumerate(persons) if not p.partial),
+                negative=not persons,
+            )
+        )
         for index in (int(i) for i in seg.gated):
             x0, y0, x1, y1 = seg.box(index)
             mask = seg.domain_mask(index)
             full = np.zeros(frame.shape, dtype=bool)
             full[y0 : y1 + 1, x0 : x1 + 1] = mask
-            is_human = any(_iou(full, person) >= 0.5 for person in persons)
+            overlaps = [_iou(full, p.mask) for p in persons]
+            best = int(np.argmax(overlaps)) if overlaps else -1
+            is_human = best >= 0 and overlaps[best] >= 0.5
+            if is_human and persons[best].partial:
+                continue
             try:
                 features, _ = seg.shape_features(index, mask, config)
             except ValueError:
                 continue
-            samples.append(Sample(features, is_human, f"{scene.name}#{index}", scene.name, "depth"))
+            samples.append(
+                Sample(
+                    features,
+                    is_human,
+                    f"{scene.name}#{index}",
+                    scene.group,
+                    "depth",
+                    frame=scene.name,
+                    person=best if is_human else -1,
+                )
+            )
         progress("depth scenes", n, len(scenes))
-    return samples
+    return samples, frames
 
 
 # --------------------------------------------------------------------------------------------
@@ -302,6 +350,75 @@ def best_threshold(membership: np.ndarray, is_human: np.ndarray) -> float:
     return float(candidates[np.argmin(np.abs(candidates - PAPER_THRESHOLD))])
 
 
+@dataclass(frozen=True)
+class PersonScores:
+    """The person-level figures at one threshold: required persons detected (a human sample
+    matching them said human) and false humans (non-human samples said human), on the frames
+    without people and on the others."""
+
+    threshold: float
+    detected: int
+    required: int
+    false_on_negative: int
+    negative_frames: int
+    false_on_positive: int
+    positive_frames: int
+
+    @property
+    def true_human(self) -> float:
+        return self.detected / self.required if self.required else float("nan")
+
+    @property
+    def false_per_negative_frame(self) -> float:
+        return self.false_on_negative / self.negative_frames if self.negative_frames else float("nan")
+
+    @classmethod
+    def at(
+        cls,
+        membership: np.ndarray,
+        samples: Sequence[Sample],
+        frames: Sequence[DepthFrame],
+        threshold: float,
+        *,
+        family: str | None = None,
+    ) -> PersonScores:
+        """The figures at ``threshold``; with ``family``, over that data family's frames only."""
+        if family is not None:
+            from service.datasets import scene_family
+
+            frames = [f for f in frames if scene_family(f.name) == family]
+            names = {f.name for f in frames}
+            keep = np.array([s.frame in names for s in samples], dtype=bool)
+            samples = [s for s, k in zip(samples, keep, strict=True) if k]
+            membership = membership[keep]
+        said = membership >= threshold
+        negative = {f.name for f in frames if f.negative}
+        required = {(f.name, k) for f in frames for k in f.required_persons}
+        detected = {(s.frame, s.person) for s, h in zip(samples, said, strict=True) if h and s.is_human}
+        false = [s.frame for s, h in zip(samples, said, strict=True) if h and not s.is_human]
+        return cls(
+            threshold=float(threshold),
+            detected=len(detected & required),
+            required=len(required),
+            false_on_negative=sum(f in negative for f in false),
+            negative_frames=len(negative),
+            false_on_positive=sum(f not in negative for f in false),
+            positive_frames=len(frames) - len(negative),
+        )
+
+
+def best_person_threshold(
+    membership: np.ndarray, samples: Sequence[Sample], frames: Sequence[DepthFrame]
+) -> float:
+    """The threshold of highest true human minus false humans per negative frame (persons found,
+    both rates in [0, 1] for a detector making at most one false human a frame), ties to the one
+    nearest 0.51."""
+    scores = [PersonScores.at(membership, samples, frames, t) for t in THRESHOLDS]
+    value = np.array([s.true_human - s.false_per_negative_frame for s in scores])
+    candidates = THRESHOLDS[value >= np.nanmax(value) - 1e-12]
+    return float(candidates[np.argmin(np.abs(candidates - PAPER_THRESHOLD))])
+
+
 def _folds(groups: Sequence[str], n_folds: int, seed: int) -> np.ndarray:
     """Fold index of every sample; samples of one group (image or scene) share a fold."""
     unique = sorted(set(groups))
@@ -350,7 +467,13 @@ def cross_validate(
 # the command
 # --------------------------------------------------------------------------------------------
 
-DEFAULT_METHOD = TrainingMethod(name="default", human_prototypes=20, non_human_prototypes=60)
+# 20 + 20 prototypes and the person-level threshold: measured against 20 + 60, 40 + 40, 30 + 30
+# (depth samples weighted 3) and 10 + 10 with the person checks in the gate, cross-validated by
+# scene and person (docs/detection.md).  With the checks, few non-human domains reach the
+# classifier, and 20 + 60 prototypes' prior towards non-human cost a third of the people.
+DEFAULT_METHOD = TrainingMethod(
+    name="default", human_prototypes=20, non_human_prototypes=20, threshold="persons"
+)
 HEAD_AND_SHOULDER_CROPS = (0.35, 0.5)
 
 
@@ -359,6 +482,8 @@ class ModeReport:
     mode: str
     method: dict[str, Any]
     rows: dict[str, dict[str, Any]] = field(default_factory=dict)
+    persons: dict[str, dict[str, Any]] = field(default_factory=dict)
+    families: dict[str, dict[str, Any]] = field(default_factory=dict)  # person level, model's threshold
 
 
 def _data_provenance(root: Path) -> list[str]:
@@ -367,7 +492,8 @@ def _data_provenance(root: Path) -> list[str]:
         "mpeg7_shape1_partB (MPEG-7 CE-Shape-1 non-human classes, research use)",
         "pcl_data_repo_samples (person.pcd, room negatives, mOSD object masks, BSD-3)",
         "pcl_kinect_scenes (BSD-3), open3d_rgbd_samples (real frames only), uva_cv2_3dframes_head",
-        "person boxes: service/person_boxes.json",
+        "uc3m_people_rgbd (NiTE person masks, LGPL-3.0), skeltrack_depth (LGPL-3.0)",
+        "person boxes: service/person_boxes.json, service/person_boxes_uc3m_skeltrack.json",
     ]
 
 
@@ -379,12 +505,13 @@ def evaluate_and_train(
     n_folds: int,
     progress: Progress,
 ) -> tuple[ClassifierModel, ModeReport]:
-    """Cross-validate ``mode`` on the silhouettes and on the depth domains, then train its model."""
+    """Cross-validate ``mode`` on the silhouettes and on the depth domains (folds grouped by
+    scene and person), then train its model."""
     config = config_for_mode(mode)
     method = TrainingMethod.paper() if mode == "paper" else DEFAULT_METHOD
     crops = () if mode == "paper" else HEAD_AND_SHOULDER_CROPS
     silhouettes = silhouette_samples(root, config, crops=crops, progress=progress)
-    depth = depth_domain_samples(root, config, progress=progress)
+    depth, frames = depth_set(root, config, progress=progress)
     report = ModeReport(mode=mode, method=asdict(method))
     # The crops of a silhouette are training data, never test data.
     real_silhouettes = [s for s in silhouettes if "@top" not in s.source]
@@ -393,25 +520,39 @@ def evaluate_and_train(
         "silhouettes": (real_silhouettes, list(depth) + crops_only),
         "depth domains": (depth, silhouettes),
     }
-    thresholds: list[float] = []
+    depth_membership = np.zeros(0)
     for set_name, (tested, extra) in sets.items():
         membership = cross_validate(tested, config, method, n_folds=n_folds, seed=seed, extra_training=extra)
         is_human = np.array([s.is_human for s in tested])
         best = best_threshold(membership, is_human)
-        thresholds.append(best)
         report.rows[set_name] = {
             "at_0.51": asdict(Scores.at(membership, is_human, PAPER_THRESHOLD)),
             "at_best": asdict(Scores.at(membership, is_human, best)),
         }
+        if set_name == "depth domains":
+            depth_membership = membership
         progress(f"cross-validated {set_name}", 1, 1)
+    person_best = best_person_threshold(depth_membership, depth, frames)
     everything = list(silhouettes) + list(depth)
     X = np.array([s.features for s in everything])
     y = np.array([s.is_human for s in everything])
     if method.threshold == "best":
         pooled = cross_validate(everything, config, method, n_folds=n_folds, seed=seed)
         threshold = best_threshold(pooled, y)
+    elif method.threshold == "persons":
+        threshold = person_best
     else:
         threshold = PAPER_THRESHOLD
+    report.persons = {
+        f"at_{t:.2f}": asdict(PersonScores.at(depth_membership, depth, frames, t))
+        for t in sorted({PAPER_THRESHOLD, person_best, threshold})
+    }
+    from service.datasets import scene_family
+
+    report.families = {
+        family: asdict(PersonScores.at(depth_membership, depth, frames, threshold, family=family))
+        for family in sorted({scene_family(f.name) for f in frames})
+    }
     provenance = {
         "data": _data_provenance(root),
         "counts": {
@@ -419,13 +560,16 @@ def evaluate_and_train(
             "non_human": int((~y).sum()),
             "silhouettes": len(silhouettes),
             "depth_domains": len(depth),
+            "depth_frames": len(frames),
             "used_per_class": method.per_class,
         },
         "method": asdict(method),
         "head_and_shoulder_crops": list(crops),
-        "threshold": "0.51 (paper §6.2)"
-        if method.threshold == "paper"
-        else "best cross-validated balanced accuracy",
+        "threshold": {
+            "paper": "0.51 (paper §6.2)",
+            "best": "best cross-validated balanced accuracy",
+            "persons": "best cross-validated true human minus false humans per negative frame",
+        }[method.threshold],
         "command": f"fcm-people train --seed {seed} --folds {n_folds}",
         "seed": seed,
     }
@@ -449,6 +593,33 @@ def format_report(reports: Iterable[ModeReport]) -> str:
                     f"{100 * s['true_human']:.1f} % | {100 * s['true_non_human']:.1f} % | "
                     f"{s['n_human']} | {s['n_non_human']} |"
                 )
+    lines += [
+        "",
+        "| mode | threshold | persons detected | true human | false humans on frames without people "
+        "| per such frame | false humans on frames with people |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for report in reports:
+        for p in report.persons.values():
+            lines.append(
+                f"| {report.mode} | {p['threshold']:.2f} | {p['detected']} of {p['required']} | "
+                f"{100 * p['detected'] / max(p['required'], 1):.1f} % | {p['false_on_negative']} in "
+                f"{p['negative_frames']} | {p['false_on_negative'] / max(p['negative_frames'], 1):.3f} | "
+                f"{p['false_on_positive']} in {p['positive_frames']} |"
+            )
+    lines += [
+        "",
+        "| mode | data family | threshold | persons detected | false humans on frames without people "
+        "| false humans on frames with people |",
+        "|---|---|---|---|---|---|",
+    ]
+    for report in reports:
+        for family, p in report.families.items():
+            lines.append(
+                f"| {report.mode} | {family} | {p['threshold']:.2f} | {p['detected']} of {p['required']} | "
+                f"{p['false_on_negative']} in {p['negative_frames']} | "
+                f"{p['false_on_positive']} in {p['positive_frames']} |"
+            )
     return "\n".join(lines)
 
 

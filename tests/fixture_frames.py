@@ -53,7 +53,7 @@ def _person_mask() -> np.ndarray:
     frame = frame_from_pcd(PCD)
     analysis = load_detector(REPO / "models").analyse(frame)
     human = analysis.detection.domains[0]
-    assert human.is_human and not analysis.detection.domains[1].is_human
+    assert human.is_human and not any(d.is_human for d in analysis.detection.domains[1:])
     x0, y0, x1, y1 = human.box
     mask = np.zeros(frame.shape, bool)
     mask[y0 : y1 + 1, x0 : x1 + 1] = analysis.masks[0]

@@ -217,7 +217,7 @@ def test_http_enrol_by_reference_after_a_detection(
     assert http.detect(paint(NAVY, 1, "ref-later")).domains[0].is_target
     for refs, code, words in [
         ([("http", "never-detected", 0)], "unknown_frame", "not among the recently detected"),
-        ([("http", "ref-navy", 1)], "bad_example", "not judged human"),
+        ([("http", "ref-navy", 1)], "bad_example", "domain 1 does not exist"),
         ([("http", "ref-navy", 9)], "bad_example", "domain 9 does not exist"),
     ]:
         with pytest.raises(RequestRejected) as info:

@@ -172,7 +172,7 @@ def _synthetic_frame() -> tuple[Frame, dict[str, np.ndarray]]:
 
 def test_stage_attribution_on_a_synthetic_frame():
     frame, masks = _synthetic_frame()
-    result = evaluate_frame(load_detector(mode="default"), frame, list(masks.values()))
+    result = evaluate_frame(load_detector(mode="paper"), frame, list(masks.values()))
     stages = {name: p.stage for name, p in zip(masks, result.persons, strict=True)}
     assert stages == {
         "rejected": "classifier rejected",
@@ -183,6 +183,18 @@ def test_stage_attribution_on_a_synthetic_frame():
     # the square board is the human domain (it matches a labelled person) and was rejected
     truth = [d for d in result.domains if d.truth_human]
     assert len(truth) == 1 and not truth[0].is_human
+
+
+def test_gating_misses_say_which_rule_or_check():
+    frame, masks = _synthetic_frame()
+    result = evaluate_frame(
+        load_detector(mode="default"), frame, list(masks.values()), partial=[False, False, False, True]
+    )
+    reasons = {name: (p.stage, p.reason) for name, p in zip(masks, result.persons, strict=True)}
+    # the default's person checks set the square board aside: a flat top is no head
+    assert reasons["rejected"] == ("gating dropped", "no head")
+    assert reasons["gating"] == ("gating dropped", "too short, too narrow")
+    assert result.persons[3].partial and not result.persons[0].partial
 
 
 # --------------------------------------------------------------------------------------------
@@ -335,14 +347,13 @@ def test_build_writes_groups_and_every_person(tmp_path, monkeypatch):
 
     scenes = _fake_scenes(tmp_path / "data")
     monkeypatch.setattr(build, "labelled_depth_scenes", lambda root: scenes)
-    monkeypatch.setattr(build, "depth_scenes", lambda root: scenes[2:])  # "trained on" the negative
     index = build.build_rgbd_set(tmp_path / "data", tmp_path / "set", progress=False)
     dataset = read_rgbd_dataset(index.parent)
     by_id = {f.id: f for f in dataset.frames}
     assert list(by_id) == ["uc3m:breast/a", "skeltrack:b", "uc3m:depth/empty_lab"]
     assert [f.group for f in dataset.frames] == ["g1", "g1", "g2"]
     assert [f.extra["family"] for f in dataset.frames] == ["uc3m breast", "skeltrack", "uc3m depth"]
-    assert [f.extra["in_shipped_training"] for f in dataset.frames] == [False, False, True]
+    assert [f.extra["in_shipped_training"] for f in dataset.frames] == [True, True, True]
     first = by_id["uc3m:breast/a"]
     assert first.extra["person_sources"] == ["nite", "box"]
     _, masks = first.load()
@@ -392,12 +403,12 @@ def test_real_rgbd_set(data_root, tmp_path):
     assert frames["uc3m:depth/inside1"].group == frames["uc3m:depth/juggling2"].group
     # only the frames the shipped models were trained on are flagged in-sample
     trained = {f.id for f in dataset.frames if f.extra["in_shipped_training"]}
-    assert len(trained) == 41 and not any(i.startswith(("uc3m:", "skeltrack:")) for i in trained)
+    assert len(trained) == 88
     # the uc3m frames have colour, but no target is labelled: the target metric stays n/a
     assert all(f.color is not None for f in breast)
     evaluation = evaluate_rgbd(dataset, load_detector(mode="default"), progress=False)
     m = evaluation.metrics()
     assert m.true_specific_person is None and m.target_note == NO_TARGET_LABELLED
-    assert sum(evaluation.stage_counts().values()) == 84
-    assert m.n_human == sum(1 for p in evaluation.persons if p.domain is not None)
-    assert any("41 of 88 frames" in n for n in evaluation.notes)
+    assert sum(evaluation.stage_counts().values()) == 59  # 84 labelled, 25 of them partial
+    assert m.n_human == sum(1 for p in evaluation.required_persons if p.domain is not None)
+    assert any("88 of 88 frames" in n for n in evaluation.notes)

@@ -20,7 +20,7 @@ from client.wire import encode_frame
 from service import cli
 from service.api.pool import DetectionPool, PoolBusy
 from service.app import create_app
-from service.core.io import estimate_intrinsics, read_color_image, read_depth_image, read_pcd
+from service.core.io import estimate_intrinsics, frame_from_pcd, read_color_image, read_depth_image, read_pcd
 from service.settings import Settings
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -133,7 +133,9 @@ def test_metrics_count_http_frames(client: httpx.Client) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def test_detect_multipart_matches_cli(client: httpx.Client, capsys: pytest.CaptureFixture[str]) -> None:
+def test_detect_multipart_matches_cli(
+    client: httpx.Client, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     files, data = _office_files(frame_id="office1_depth_mm.png")
     response = client.post("/v1/detect", files=files, data=data)
     assert response.status_code == 200, response.text
@@ -142,9 +144,22 @@ def test_detect_multipart_matches_cli(client: httpx.Client, capsys: pytest.Captu
         ["detect", "--depth", str(DEPTH), "--color", str(RGB), "--intrinsics", INTRINSICS], capsys
     )
     assert result["frame_id"] == expected["frame_id"] == "office1_depth_mm.png"
-    assert _domains(result) == _domains(expected)
-    assert len(result["domains"]) > 0
+    assert _domains(result) == _domains(expected)  # office1 has nobody: no domain passes the checks
     assert result["timings"]["total_ms"] > 0 and set(result["timings"]) == set(expected["timings"])
+    # a frame with a person: person.pcd's depth as a 16-bit PNG
+    person = frame_from_pcd(FIXTURES / "person.pcd")
+    depth_png = tmp_path / "person_depth.png"
+    assert cv2.imwrite(str(depth_png), person.depth)
+    k = person.intrinsics
+    intrinsics = f"{k.fx},{k.fy},{k.cx},{k.cy}"
+    response = client.post(
+        "/v1/detect",
+        files={"depth": ("d.png", depth_png.read_bytes(), "image/png")},
+        data={"intrinsics": intrinsics, "frame_id": "person_depth.png"},
+    )
+    assert response.status_code == 200, response.text
+    expected = _cli_json(["detect", "--depth", str(depth_png), "--intrinsics", intrinsics], capsys)
+    assert _domains(response.json()) == _domains(expected) and len(expected["domains"]) == 1
 
 
 def test_detect_wire_frame_matches_cli(client: httpx.Client, capsys: pytest.CaptureFixture[str]) -> None:

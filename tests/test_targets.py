@@ -559,6 +559,26 @@ def test_enrol_by_reference_matches_enrol_by_upload(
     assert kept.nbytes < 2 * ENTRY_OVERHEAD
 
 
+def test_http_enrol_by_reference_of_a_domain_not_judged_human(paint: Any, models_dir: Path) -> None:
+    """A model that calls nobody human (threshold 1): the kept domain is refused by name."""
+    path = models_dir / "shape-default.json"
+    doc = json.loads(path.read_text())
+    doc["threshold"] = 1.0
+    path.write_text(json.dumps(doc))
+    settings = Settings(zenoh_enabled=False, models_dir=models_dir)
+    frame = paint(TARGET)
+    with ThreadServer(create_app(settings)) as server, httpx.Client(base_url=server.url, timeout=30) as http:
+        r = http.post(
+            "/v1/detect",
+            files=_files([frame], [None]),
+            data={"intrinsics": _intrinsics(frame), "frame_id": "f"},
+        )
+        assert r.status_code == 200 and not r.json()["domains"][0]["is_human"], r.text
+        r = http.post("/v1/targets/navy", json=_refs(("http", "f", 0)))
+    assert r.status_code == 422 and r.json()["error"]["code"] == "bad_example", r.text
+    assert "not judged human" in r.json()["error"]["message"]
+
+
 def _refs(*examples: tuple[str, str, int], negatives: Any = None, **extra: Any) -> dict[str, Any]:
     body: dict[str, Any] = {"examples": [{"robot": r, "frame_id": f, "domain_id": d} for r, f, d in examples]}
     if negatives is not None:
@@ -607,7 +627,7 @@ def test_http_enrol_by_reference_then_the_next_frame_carries_the_target(paint: A
             (enrol_json("navy", _refs(("http", "t0", 0))), 422, "unknown_frame", "last 3 detected frames"),
             (enrol_json("navy", _refs(("r9", "t3", 0))), 422, "unknown_frame", "evicted, or never"),
             (enrol_json("navy", _refs(("http", "grey", 0))), 422, "bad_example", "without a colour image"),
-            (enrol_json("navy", _refs(("http", "t3", 1))), 422, "bad_example", "not judged human"),
+            (enrol_json("navy", _refs(("http", "t3", 1))), 422, "bad_example", "domain 1 does not exist"),
             (enrol_json("navy", _refs(("http", "t3", 7))), 422, "bad_example", "domain 7 does not exist"),
             (enrol_json("navy", {"examples": []}), 400, "bad_request", "at least one"),
             (
@@ -694,13 +714,13 @@ def test_zenoh_enrol_by_reference_from_a_robots_frames(
             answer = json.loads(reply.ok.payload.to_bytes())
             after = publish(replace(paint(TARGET_LATER, 1), frame_id="next"))["domains"][0]
             (evicted,) = list(enrol_q.get(payload=json.dumps(_refs(("r1", "k0", 0))).encode()))
-            (not_human,) = list(enrol_q.get(payload=json.dumps(_refs(("r1", "k5", 1))).encode()))
+            (missing,) = list(enrol_q.get(payload=json.dumps(_refs(("r1", "k5", 1))).encode()))
             (garbled,) = list(enrol_q.get(payload=b"{not json"))
     assert answer["target"]["n_positives"] == 2 and answer["timings"]["total_ms"] < 50
     assert after["target_name"] == "navy" and after["is_target"], after
     for response, code, words in (
         (evicted, "unknown_frame", "last 4 detected frames"),
-        (not_human, "bad_example", "not judged human"),
+        (missing, "bad_example", "domain 1 does not exist"),
         (garbled, "bad_request", "not JSON"),
     ):
         assert response.err is not None

@@ -28,12 +28,12 @@ The run pass
 """
 
 from libc.math cimport INFINITY
-from libc.stdlib cimport free, malloc
+from libc.stdlib cimport calloc, free, malloc
 
 import numpy as np
 
 # Raised when the algorithm or its outputs change, so that labelling.py refuses a stale build.
-KERNEL_VERSION = 4
+KERNEL_VERSION = 5
 
 
 ctypedef struct Run:
@@ -86,6 +86,7 @@ ctypedef struct Rows:
     unsigned char *joins_left
     unsigned char *joins_left_above
     unsigned char *joins_up
+    unsigned char *column_seen  # 1 where the column has had a reading in range, in any row
 
 
 cdef inline void swap_rows(Rows *rows) noexcept nogil:
@@ -132,6 +133,7 @@ cdef Py_ssize_t measure_row(
     cdef unsigned char *valid_above = rows.valid_above
     cdef unsigned char *joins_left = rows.joins_left
     cdef unsigned char *joins_up = rows.joins_up
+    cdef unsigned char *column_seen = rows.column_seen
     for u in range(cols):
         z = <float>depth_row[u]
         x = ku[u] * z  # points.x = ku * z
@@ -147,6 +149,7 @@ cdef Py_ssize_t measure_row(
         row_y[u] = y
         in_range = (depth_row[u] != 0) & (depth_row[u] <= max_depth_mm)
         n_readings += in_range
+        column_seen[u] |= in_range
         valid[u] = in_range & ((not has_floor) | (h >= floor_tolerance_mm))
     if has_floor:
         for u in range(cols):
@@ -201,7 +204,8 @@ cdef Py_ssize_t link_pixels(
 ) noexcept nogil:
     """The pixel pass: writes ``height`` (every pixel), the forest (-1 where a pixel has no valid
     reading or lies on the floor) and the runs; returns the number of runs and sets ``counts``
-    to (pixels with a reading in range, valid pixels, joins of two trees).
+    to (pixels with a reading in range, valid pixels, joins of two trees, first and last row
+    with a reading, or -1).
 
     Each row is measured first (:func:`measure_row`, vectorised); the union-find loop then
     reads the row's edges.  The growing run lives in local variables and is stored when it
@@ -209,7 +213,8 @@ cdef Py_ssize_t link_pixels(
     ``Run`` in memory would be reloaded and stored at every pixel.
     """
     cdef Py_ssize_t rows = depth.shape[0], cols = depth.shape[1]
-    cdef Py_ssize_t v, u, n_runs = 0, n_readings = 0, n_valid = 0, n_joined = 0
+    cdef Py_ssize_t v, u, n_runs = 0, n_readings = 0, n_valid = 0, n_joined = 0, row_readings
+    cdef Py_ssize_t first_row = -1, last_row = -1
     cdef int node, root = 0, up_root
     cdef int *tree_row
     cdef const float *row_x
@@ -228,10 +233,15 @@ cdef Py_ssize_t link_pixels(
     for v in range(rows):
         if v > 0:
             swap_rows(scratch)
-        n_readings += measure_row(
+        row_readings = measure_row(
             &depth[v, 0], &ku[0], kv[v], row_scale[v], &column_scale[0], &up[0], &across[0], has_floor,
             floor_tolerance_mm, max_depth_mm, limit, v > 0, &height[v, 0], scratch, cols,
         )  # fmt: skip
+        n_readings += row_readings
+        if row_readings:
+            if first_row < 0:
+                first_row = v
+            last_row = v
         tree_row = tree + v * cols
         height_row = &height[v, 0]
         row_x, row_y = scratch.x, scratch.y
@@ -309,6 +319,8 @@ cdef Py_ssize_t link_pixels(
     counts[0] = n_readings
     counts[1] = n_valid
     counts[2] = n_joined
+    counts[3] = first_row
+    counts[4] = last_row
     return n_runs
 
 
@@ -388,10 +400,13 @@ def segment(
     float[:, ::1] height,
 ):
     """Label ``depth`` into ``labels`` (-1: no domain) and its heights into ``height``; returns
-    ``(n_readings, pixel_count, box, extents, sums)`` (see ``labelling.label_domains``)."""
+    ``(n_readings, reading_box, pixel_count, box, extents, sums)`` (see
+    ``labelling.label_domains``); ``reading_box`` is ``(x0, y0, x1, y1)`` of the pixels with a
+    reading in range (floor included), -1 everywhere when there is none."""
     cdef Py_ssize_t rows = depth.shape[0], cols = depth.shape[1]
     cdef Py_ssize_t n_runs, n_domains, n_labelled = -1
-    cdef Py_ssize_t counts[3]
+    cdef Py_ssize_t counts[5]
+    cdef Py_ssize_t u, first_column = -1, last_column = -1
     cdef long long[::1] pixel_count_view
     cdef int[:, ::1] box_view
     cdef float[:, ::1] extents_view
@@ -400,18 +415,24 @@ def segment(
     # the worst case, one run per pixel; only the pages holding runs are ever touched
     cdef Run *runs = <Run *>malloc(max(rows * cols, 1) * sizeof(Run))
     cdef float *floats = <float *>malloc(4 * max(cols, 1) * sizeof(float))
-    cdef unsigned char *bytes_ = <unsigned char *>malloc(5 * max(cols, 1))
+    cdef unsigned char *bytes_ = <unsigned char *>calloc(6 * max(cols, 1), 1)
     try:
         if runs == NULL or floats == NULL or bytes_ == NULL:
             raise MemoryError(f"segmentation scratch space for {rows}x{cols} pixels")
         scratch.x, scratch.y, scratch.y_above, scratch.width = floats, floats + cols, floats + 2 * cols, floats + 3 * cols
         scratch.valid, scratch.valid_above = bytes_, bytes_ + cols
         scratch.joins_left, scratch.joins_left_above, scratch.joins_up = bytes_ + 2 * cols, bytes_ + 3 * cols, bytes_ + 4 * cols
+        scratch.column_seen = bytes_ + 5 * cols
         with nogil:
             n_runs = link_pixels(
                 depth, ku, kv, row_scale, column_scale, up, across, has_floor, floor_tolerance_mm,
                 max_depth_mm, limit, &labels[0, 0], height, &scratch, runs, counts,
             )
+        for u in range(cols):
+            if scratch.column_seen[u]:
+                if first_column < 0:
+                    first_column = u
+                last_column = u
         n_domains = counts[1] - counts[2]
         pixel_count = np.empty(n_domains, dtype=np.int64)
         box = np.empty((n_domains, 4), dtype=np.int32)
@@ -428,4 +449,4 @@ def segment(
         free(bytes_)
     if n_labelled != n_domains:
         raise AssertionError(f"segmentation kernel: {n_labelled} domains labelled, {n_domains} counted")
-    return counts[0], pixel_count, box, extents, sums
+    return counts[0], (first_column, counts[3], last_column, counts[4]), pixel_count, box, extents, sums

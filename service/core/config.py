@@ -27,13 +27,59 @@ class DetectorConfig:
     floor_tolerance_mm: float = 50.0
     # Depth readings beyond this are ignored (Kinect v2 range is 0.5-8 m, §6.1).
     max_depth_mm: int = 8000
+    # The floor found in the frame (``floor_fit.py``): fitted when the frame gives none, refined
+    # near the given one otherwise.  The paper knows its sensor's height and fits nothing.
+    fit_floor: bool = True
+    # Person candidates (``candidates.py``), between the labelling and the gate: a head cut from
+    # its torso by the 50 mm rule is rejoined (head-sized domain: height and width ranges in m,
+    # pixels, fill; resting on the torso within ``rejoin_gap_px`` rows and ``rejoin_step_mm`` of
+    # depth, over ``rejoin_min_contact`` of its columns) ...
+    rejoin_heads: bool = True
+    rejoin_head_height_m: tuple[float, float] = (0.10, 0.40)
+    rejoin_head_width_m: tuple[float, float] = (0.10, 0.35)
+    rejoin_min_pixels: int = 150
+    rejoin_gap_px: int = 6
+    rejoin_step_mm: float = 300.0
+    rejoin_min_contact: float = 0.3
+    # ... and a domain with two or more heads on its top profile is cut between them (domain
+    # width range; heads with a valley ``split_valley_drop_m`` deep between them; only domains
+    # covering two people's head and shoulders, ``split_min_person_area_m2`` each).
+    split_people: bool = True
+    split_min_width_m: float = 0.5
+    split_max_width_m: float = 3.0
+    split_valley_drop_m: float = 0.15
+    split_min_person_area_m2: float = 0.25
+    split_max_people: int = 6
+    # A head on a top profile (``heads.py``): ``head_width_m`` wide ``head_depth_m`` below its
+    # top, ``shoulder_width_m`` wide ``shoulder_drop_m`` below it, the highest point within
+    # ``head_peak_m``; heads ``head_min_gap_m`` apart.
+    head_depth_m: float = 0.12
+    head_width_m: tuple[float, float] = (0.08, 0.26)
+    shoulder_drop_m: float = 0.45
+    shoulder_width_m: float = 0.3
+    head_min_gap_m: float = 0.3
+    head_peak_m: float = 0.1
     # §2.1 size gating, metres: extent along the up direction and across it.
     min_height_m: float = 0.5
     max_height_m: float = 1.9
-    min_width_m: float = 0.3
+    # Default 0.2 m: a person seen side-on is 0.2-0.3 m deep (the uc3m side views measure
+    # 0.31-0.36 m with arms, UvA's profile 0.26 m); the paper's 0.3 m is DetectorConfig.paper().
+    min_width_m: float = 0.2
     max_width_m: float = 1.5
     # Domains with fewer pixels are never gated in: they carry no usable contour.
     min_pixels: int = 100
+    # Checks of a person after the size gate (``person_checks.py``): a solid surface (pixels over
+    # those of the closing by a ``check_closing_px`` square at least ``check_solidity``), standing
+    # on something (with a floor: lowest point at most ``check_support_m`` above it, unless cut by
+    # the view or hidden below: a pixel within ``check_hidden_px`` rows ``check_hidden_mm`` nearer
+    # under ``check_hidden_share`` of its lowest pixels) and a head; None / False: no check.
+    check_solidity: float | None = 0.95
+    check_closing_px: int = 7
+    check_support_m: float | None = 0.7
+    check_hidden_px: int = 8
+    check_hidden_mm: float = 150.0
+    check_hidden_share: float = 0.3
+    check_head: bool = True
     # A domain cut by the image border (within ``border_px``) is larger than what is seen, so
     # its minimum height (cut at the top or bottom) or width (cut at a side) is relaxed to
     # these; None keeps the paper's gate for every domain.  (Paper Fig. 9(c), §6.3: a person
@@ -73,9 +119,51 @@ class DetectorConfig:
             (self.neighbour_distance_mm > 0, "neighbour_distance_mm must be > 0"),
             (self.floor_tolerance_mm >= 0, "floor_tolerance_mm must be >= 0"),
             (self.max_depth_mm > 0, "max_depth_mm must be > 0"),
+            (
+                0 < self.rejoin_head_height_m[0] <= self.rejoin_head_height_m[1]
+                and 0 < self.rejoin_head_width_m[0] <= self.rejoin_head_width_m[1],
+                "need 0 < rejoin_head_height_m[0] <= [1] and 0 < rejoin_head_width_m[0] <= [1]",
+            ),
+            (
+                self.rejoin_min_pixels >= 1 and self.rejoin_gap_px >= 1,
+                "rejoin_min_pixels, rejoin_gap_px must be >= 1",
+            ),
+            (
+                self.rejoin_step_mm > 0 and 0 < self.rejoin_min_contact <= 1,
+                "need rejoin_step_mm > 0 and rejoin_min_contact in (0, 1]",
+            ),
+            (
+                0 < self.split_min_width_m <= self.split_max_width_m,
+                "need 0 < split_min_width_m <= split_max_width_m",
+            ),
+            (
+                self.split_valley_drop_m > 0
+                and self.split_min_person_area_m2 > 0
+                and self.split_max_people >= 2,
+                "need split_valley_drop_m > 0, split_min_person_area_m2 > 0, split_max_people >= 2",
+            ),
+            (0 < self.head_width_m[0] <= self.head_width_m[1], "need 0 < head_width_m[0] <= [1]"),
+            (0 < self.head_depth_m < self.shoulder_drop_m, "need 0 < head_depth_m < shoulder_drop_m"),
+            (
+                self.shoulder_width_m > 0 and self.head_min_gap_m > 0 and self.head_peak_m > 0,
+                "shoulder_width_m, head_min_gap_m and head_peak_m must be > 0",
+            ),
             (0 < self.min_height_m <= self.max_height_m, "need 0 < min_height_m <= max_height_m"),
             (0 < self.min_width_m <= self.max_width_m, "need 0 < min_width_m <= max_width_m"),
             (self.min_pixels >= 1, "min_pixels must be >= 1"),
+            (
+                self.check_solidity is None or 0 < self.check_solidity <= 1,
+                "check_solidity must be None or in (0, 1]",
+            ),
+            (
+                self.check_closing_px >= 1 and self.check_hidden_px >= 1,
+                "check_closing_px, check_hidden_px must be >= 1",
+            ),
+            (self.check_support_m is None or self.check_support_m > 0, "check_support_m must be None or > 0"),
+            (
+                self.check_hidden_mm > 0 and 0 < self.check_hidden_share <= 1,
+                "need check_hidden_mm > 0 and check_hidden_share in (0, 1]",
+            ),
             (
                 self.min_height_when_cut_m is None or self.min_height_when_cut_m > 0,
                 "min_height_when_cut_m must be None or > 0",
@@ -107,8 +195,15 @@ class DetectorConfig:
 
     @classmethod
     def paper(cls) -> DetectorConfig:
-        """The paper's method as written: closed contour, delta = 0.1 px."""
+        """The paper's method as written: closed contour, delta = 0.1 px, the floor as given,
+        the 50 mm domains as they are."""
         return cls(
+            fit_floor=False,
+            rejoin_heads=False,
+            split_people=False,
+            check_solidity=None,
+            check_support_m=None,
+            check_head=False,
             contour="closed",
             normalised_rows=0,
             resample_points=0,
@@ -116,6 +211,7 @@ class DetectorConfig:
             order_weight_power=0.0,
             min_height_when_cut_m=None,
             min_width_when_cut_m=None,
+            min_width_m=0.3,
         )
 
     def with_changes(self, **changes: Any) -> DetectorConfig:

@@ -26,11 +26,13 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .colour import build_membership_lut, fuzzy_colour_histogram
+from .candidates import person_candidates
+from .colour import build_membership_lut, domain_colour_histogram, fuzzy_colour_histogram
 from .config import DetectorConfig
 from .contour import outer_contour
-from .features import domain_shape_features
-from .frame import Frame, FrameError
+from .features import domain_shape_features, domains_shape_features
+from .floor_fit import FloorFit, fit_floor
+from .frame import FloorPlane, Frame, FrameError
 from .gating import size_gate
 from .labelling import DomainStats, Labelling, label_domains
 from .models import (
@@ -42,9 +44,10 @@ from .models import (
     load_model,
     shape_feature_spec,
 )
+from .person_checks import person_checks
 from .results import Detection, Domain, TargetMatch
 
-__all__ = ["Analysis", "Detector", "Segmentation", "colour_lut", "segment_frame"]
+__all__ = ["Analysis", "Detector", "Segmentation", "choose_floor", "colour_lut", "segment_frame"]
 
 _LUTS: dict[float, np.ndarray] = {}
 _LUT_LOCK = threading.Lock()
@@ -64,12 +67,15 @@ def colour_lut(m: float) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Segmentation:
-    """A frame cut into domains (§2.1): the labelling (labels, heights, every domain's
-    measurements) and the indices (into ``stats``) of the domains that pass the size gate,
-    largest first.  The methods take such an index."""
+    """A frame cut into domains (§2.1): the floor removed, the labelling (labels, heights, every
+    domain's measurements) and the indices (into ``stats``) of the domains that pass the size
+    gate and the person checks, largest first; ``set_aside`` maps the size-gated domains that
+    failed a check to the reason.  The methods take such an index."""
 
     labelling: Labelling
     gated: np.ndarray
+    floor: FloorFit
+    set_aside: Mapping[int, str]  # size-gated domains that failed a person check, with the reason
 
     @property
     def stats(self) -> DomainStats:
@@ -119,18 +125,43 @@ def _stopwatch(timings: dict[str, float]) -> Callable[[str], None]:
     return lap
 
 
+def choose_floor(frame: Frame, config: DetectorConfig, prior: FloorPlane | None = None) -> FloorFit:
+    """The floor to remove (§2.1): the frame's own, refined in the frame, or fitted in it.
+
+    With ``config.fit_floor`` a floor that came with the frame is refined near it
+    (``"refined"``, or ``"given"`` unchanged when nothing fits there); without one the floor is
+    fitted, near ``prior`` first when there is one (a tracked plane of earlier frames), and
+    ``"none"`` when no floor is visible.  Without ``config.fit_floor`` (the paper) the frame's
+    floor is used as it is.
+    """
+    if not config.fit_floor:
+        if frame.floor is None:
+            return FloorFit(None, "none", 0, float("nan"), "no floor given, and fitting is off")
+        return FloorFit(frame.floor, "given", 0, float("nan"), "the frame's floor, as given")
+    if frame.floor is not None:
+        return fit_floor(frame.depth, frame.intrinsics, prior=frame.floor, given=True)
+    return fit_floor(frame.depth, frame.intrinsics, prior=prior)
+
+
 def segment_frame(
-    frame: Frame, config: DetectorConfig, timings: dict[str, float] | None = None
+    frame: Frame,
+    config: DetectorConfig,
+    timings: dict[str, float] | None = None,
+    *,
+    floor_prior: FloorPlane | None = None,
 ) -> Segmentation:
-    """Back-projection, floor removal, labelling (one compiled pass, §2.1) and size gating."""
+    """Floor, back-projection, floor removal and labelling (one compiled pass, §2.1), person
+    candidates (``candidates.py``) and size gating."""
     if not isinstance(frame, Frame):
         raise FrameError(f"expected a Frame, got {type(frame).__name__}")
     timings = timings if timings is not None else {}
     lap = _stopwatch(timings)
+    floor = choose_floor(frame, config, floor_prior)
+    lap("floor_ms")
     labelling = label_domains(
         frame.depth,
         frame.intrinsics,
-        frame.floor,
+        floor.plane,
         max_distance_mm=config.neighbour_distance_mm,
         max_depth_mm=config.max_depth_mm,
         floor_tolerance_mm=config.floor_tolerance_mm,
@@ -141,9 +172,14 @@ def segment_frame(
             "expected uint16 millimetres"
         )
     lap("labelling_ms")
-    gated = size_gate(labelling.stats, config, frame.shape)
+    labelling = person_candidates(labelling, frame.depth, frame.intrinsics, floor.plane, config)
+    lap("candidates_ms")
+    gated = size_gate(labelling.stats, config, labelling.reading_box)
+    set_aside = person_checks(labelling, gated, frame.depth, frame.intrinsics, floor.plane, config)
+    if set_aside:
+        gated = gated[~np.isin(gated, list(set_aside))]
     lap("gating_ms")
-    return Segmentation(labelling=labelling, gated=gated)
+    return Segmentation(labelling=labelling, gated=gated, floor=floor, set_aside=MappingProxyType(set_aside))
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,33 +273,44 @@ class Detector:
         """The fuzzy colour histogram (§4.1) of ``(n, 3)`` uint8 RGB pixels, as detection computes it."""
         return fuzzy_colour_histogram(pixels, m=self.config.colour_fuzziness, lut=self.colour_lut)
 
-    def detect(self, frame: Frame) -> Detection:
-        """Segment ``frame`` and classify every gated domain."""
-        return self._run(frame, analyse=False).detection
+    def detect(self, frame: Frame, *, floor_prior: FloorPlane | None = None) -> Detection:
+        """Segment ``frame`` and classify every gated domain.  ``floor_prior`` is a plane to look
+        for the floor near when the frame gives none (a robot's floor of earlier frames)."""
+        return self._run(frame, analyse=False, floor_prior=floor_prior).detection
 
-    def analyse(self, frame: Frame) -> Analysis:
+    def analyse(self, frame: Frame, *, floor_prior: FloorPlane | None = None) -> Analysis:
         """``detect`` plus every gated domain's mask and colour histogram (for enrolment)."""
-        return self._run(frame, analyse=True)
+        return self._run(frame, analyse=True, floor_prior=floor_prior)
 
-    def detect_kept(self, frame: Frame) -> Analysis:
+    def detect_kept(self, frame: Frame, *, floor_prior: FloorPlane | None = None) -> Analysis:
         """``detect`` plus what it computed anyway: every gated domain's mask and the histograms
         of the human domains when targets are loaded and the frame has colour (``None``
         elsewhere).  Unlike :meth:`analyse` it does no extra work; the service caches its
         output for enrolment by reference (:mod:`service.recent`)."""
-        return self._run(frame, analyse=False, keep=True)
+        return self._run(frame, analyse=False, keep=True, floor_prior=floor_prior)
 
-    def _run(self, frame: Frame, *, analyse: bool, keep: bool = False) -> Analysis:
+    def _run(
+        self, frame: Frame, *, analyse: bool, keep: bool = False, floor_prior: FloorPlane | None = None
+    ) -> Analysis:
         config = self.config
         timings: dict[str, float] = {}
-        seg = segment_frame(frame, config, timings)
+        seg = segment_frame(frame, config, timings, floor_prior=floor_prior)
         lap = _stopwatch(timings)
 
         indices = [int(i) for i in seg.gated]
         boxes = [seg.box(i) for i in indices]
-        masks = [seg.domain_mask(i) for i in indices]
-        features = [seg.shape_features(i, mask, config)[0] for i, mask in zip(indices, masks, strict=True)]
+        stats = seg.stats
+        features, masks = domains_shape_features(
+            seg.labelling.labels,
+            seg.height,
+            boxes,
+            stats.domain[seg.gated],
+            stats.height_min[seg.gated],
+            stats.height_max[seg.gated],
+            config,
+        )
         lap("descriptors_ms")
-        human = self.shape_model.membership(np.asarray(features)) if features else np.zeros(0)
+        human = self.shape_model.membership(features) if indices else np.zeros(0)
         is_human = human >= self.shape_model.threshold
         lap("shape_fcm_ms")
 
@@ -272,8 +319,9 @@ class Detector:
         histograms: list[np.ndarray | None] = [None] * len(indices)
         if frame.color is not None and (analyse or (self.targets and is_human.any())):
             for i in range(len(indices)) if analyse else np.flatnonzero(is_human):
-                x0, y0, x1, y1 = boxes[i]
-                histograms[i] = self.colour_histogram(frame.color[y0 : y1 + 1, x0 : x1 + 1][masks[i]])
+                histograms[i] = domain_colour_histogram(
+                    frame.color, boxes[i], masks[i], m=config.colour_fuzziness, lut=self.colour_lut
+                )
         matches: list[dict[str, TargetMatch]] = [{} for _ in indices]
         scored = [i for i in range(len(indices)) if is_human[i] and histograms[i] is not None]
         if scored and self.targets:
@@ -283,21 +331,30 @@ class Detector:
                     matches[i][name] = TargetMatch(float(value), bool(value >= model.threshold))
         lap("colour_ms")
 
+        # the gated domains' measurements at once (DomainStats' height_m and width_m compute
+        # every domain's, and numpy scalars cost a call each)
         domains = []
-        for i, index in enumerate(indices):
-            x0, y0, x1, y1 = boxes[i]
+        if indices:
+            gated = seg.gated
+            height_m = ((stats.height_max[gated] - stats.height_min[gated]) / 1000.0).tolist()
+            width_m = ((stats.width_max[gated] - stats.width_min[gated]) / 1000.0).tolist()
+            pixel_count = stats.pixel_count[gated]
+            centroid_m = (stats.point_sum[gated] / pixel_count[:, np.newaxis] / 1000.0).tolist()
+            pixel_counts, human_values, human_flags = pixel_count.tolist(), human.tolist(), is_human.tolist()
+        for i in range(len(indices)):
+            x0, y0 = boxes[i][:2]
             best = max(matches[i], key=lambda n: matches[i][n].membership) if matches[i] else None
             domains.append(
                 Domain(
                     id=i,
                     box=boxes[i],
-                    contour=outer_contour(masks[i], simplify=True) + np.array([x0, y0], dtype=np.int32),
-                    centroid_m=seg.centroid_m(index),
-                    height_m=float(seg.stats.height_m[index]),
-                    width_m=float(seg.stats.width_m[index]),
-                    pixel_count=int(seg.stats.pixel_count[index]),
-                    human=float(human[i]),
-                    is_human=bool(is_human[i]),
+                    contour=outer_contour(masks[i], simplify=True, offset=(x0, y0)),
+                    centroid_m=tuple(centroid_m[i]),
+                    height_m=height_m[i],
+                    width_m=width_m[i],
+                    pixel_count=pixel_counts[i],
+                    human=human_values[i],
+                    is_human=human_flags[i],
                     target=None if best is None else matches[i][best].membership,
                     is_target=None if best is None else matches[i][best].is_target,
                     target_name=best,

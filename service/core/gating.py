@@ -14,35 +14,57 @@ import numpy as np
 from .config import DetectorConfig
 from .labelling import DomainStats
 
-__all__ = ["size_gate"]
+__all__ = ["gate_reasons", "size_gate"]
 
 
-def size_gate(stats: DomainStats, config: DetectorConfig, image_shape: tuple[int, int]) -> np.ndarray:
+def size_gate(stats: DomainStats, config: DetectorConfig, view_box: tuple[int, int, int, int]) -> np.ndarray:
     """Indices into ``stats`` of the domains whose size may be a person's (§2.1), largest first
     (ties in the order of ``stats``).
 
-    Domains cut by the image border get the relaxed minimum of ``config`` along the cut axis
-    (see ``DetectorConfig.min_height_when_cut_m``); the maxima always hold.  Domains with fewer
-    than ``config.min_pixels`` pixels never pass.
+    Domains cut by the view get the relaxed minimum of ``config`` along the cut axis (see
+    ``DetectorConfig.min_height_when_cut_m``); the maxima always hold.  The view is
+    ``view_box`` ``(x0, y0, x1, y1)``, the box of the pixels with a reading
+    (``Labelling.reading_box``): registered depth images have no reading along their borders
+    (16 px and more on PCL's office1, 20-45 px on the uc3m frames), so a person leaving the view
+    ends there, not at the image border.  Domains with fewer than ``config.min_pixels`` pixels
+    never pass.
     """
+    failures = _failures(stats, config, view_box)
+    keep = ~np.logical_or.reduce(list(failures.values()))
+    gated = np.flatnonzero(keep)
+    return gated[np.argsort(-stats.pixel_count[gated], kind="stable")]
+
+
+def gate_reasons(
+    stats: DomainStats, config: DetectorConfig, view_box: tuple[int, int, int, int], indices: np.ndarray
+) -> list[str]:
+    """Why :func:`size_gate` drops each of ``indices``: the failed rules joined by ``", "``
+    (``"too few pixels"``, ``"too short"``, ``"too tall"``, ``"too narrow"``, ``"too wide"``),
+    ``""`` for a domain that passes."""
+    failures = _failures(stats, config, view_box)
+    return [", ".join(name for name, failed in failures.items() if failed[i]) for i in np.asarray(indices)]
+
+
+def _failures(
+    stats: DomainStats, config: DetectorConfig, view_box: tuple[int, int, int, int]
+) -> dict[str, np.ndarray]:
+    """Each rule of the size gate and the domains (bool per domain) that fail it."""
     height, width = stats.height_m, stats.width_m
-    rows, cols = image_shape
+    view_x0, view_y0, view_x1, view_y1 = view_box
     x0, y0, x1, y1 = stats.box.T
     margin = config.border_px
-    cut_vertically = (y0 <= margin) | (y1 >= rows - 1 - margin)
-    cut_sideways = (x0 <= margin) | (x1 >= cols - 1 - margin)
+    cut_vertically = (y0 <= view_y0 + margin) | (y1 >= view_y1 - margin)
+    cut_sideways = (x0 <= view_x0 + margin) | (x1 >= view_x1 - margin)
     min_height = np.full(len(height), config.min_height_m)
     min_width = np.full(len(width), config.min_width_m)
     if config.min_height_when_cut_m is not None:
         min_height[cut_vertically] = min(config.min_height_when_cut_m, config.min_height_m)
     if config.min_width_when_cut_m is not None:
         min_width[cut_sideways] = min(config.min_width_when_cut_m, config.min_width_m)
-    keep = (
-        (stats.pixel_count >= config.min_pixels)
-        & (height >= min_height)
-        & (height <= config.max_height_m)
-        & (width >= min_width)
-        & (width <= config.max_width_m)
-    )
-    gated = np.flatnonzero(keep)
-    return gated[np.argsort(-stats.pixel_count[gated], kind="stable")]
+    return {
+        "too few pixels": stats.pixel_count < config.min_pixels,
+        "too short": height < min_height,
+        "too tall": height > config.max_height_m,
+        "too narrow": width < min_width,
+        "too wide": width > config.max_width_m,
+    }

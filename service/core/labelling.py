@@ -31,7 +31,7 @@ from .frame import FloorPlane, Intrinsics
 
 __all__ = ["DomainStats", "Labelling", "label_domains"]
 
-_KERNEL_VERSION = 4
+_KERNEL_VERSION = 5
 if getattr(_segment, "KERNEL_VERSION", None) != _KERNEL_VERSION:
     raise ImportError(
         f"service/core/_segment is built from another version of _segment.pyx (kernel version "
@@ -93,13 +93,16 @@ class Labelling:
     first pixel in raster order, ``-1`` where there is no reading or the floor was removed.
     ``height`` is float32 ``(H, W)``: every pixel's height in mm, above the floor when there is
     one, else along the camera's -y.  ``n_readings`` counts the pixels with a reading in range
-    (on the floor or not).  ``stats`` measures every domain (``stats.domain`` is
+    (on the floor or not) and ``reading_box`` their bounding box ``(x0, y0, x1, y1)`` (all -1
+    without any): registered depth images often have no reading along their borders, so a
+    person cut by the view is cut at this box.  ``stats`` measures every domain (``stats.domain`` is
     ``arange(n_domains)``).
     """
 
     labels: np.ndarray
     height: np.ndarray
     n_readings: int
+    reading_box: tuple[int, int, int, int]
     stats: DomainStats
 
     @property
@@ -174,7 +177,7 @@ def label_domains(
 
     labels = np.empty((rows, cols), dtype=np.int32)
     height = np.empty((rows, cols), dtype=np.float32)
-    n_readings, pixel_count, box, extents, point_sum = _segment.segment(
+    n_readings, reading_box, pixel_count, box, extents, point_sum = _segment.segment(
         depth, ku.reshape(-1), kv.reshape(-1), row_scale, column_scale, up, across, floor is not None,
         float(floor_tolerance_mm), min(int(max_depth_mm), 65535), float(limit), labels, height,
     )  # fmt: skip
@@ -183,6 +186,7 @@ def label_domains(
         labels=labels,
         height=height,
         n_readings=int(n_readings),
+        reading_box=tuple(int(v) for v in reading_box),  # type: ignore[arg-type]
         stats=DomainStats(
             domain=np.arange(len(pixel_count)),
             pixel_count=pixel_count,

@@ -19,7 +19,7 @@ data in ``../shared/data`` (see ``service.datasets``), into a folder the user ch
   (:func:`~service.datasets.scene_group`: one per recorded scene or set of recurring people),
   its ``family`` (``pcl``, ``uva``, ``mosd``, ``open3d``, ``uc3m depth``, ``uc3m breast``,
   ``skeltrack``) and whether the shipped shape models were trained on it
-  (``in_shipped_training``: the scenes of ``depth_scenes``).  Of the frames with people only the
+  (``in_shipped_training``: every labelled scene but the rendered ones).  Of the frames with people only the
   uc3m ones have registered colour, and no person is marked as a target yet, so the target
   metric is reported as n/a.
   No floor is stored with any of these frames.
@@ -37,16 +37,16 @@ from __future__ import annotations
 from pathlib import Path
 
 from service.datasets import (
-    depth_scenes,
     labelled_depth_scenes,
     mosd_object_silhouettes,
     mpeg7_silhouettes,
     pennfudan_silhouettes,
+    scene_family,
 )
 
 from .layout import FrameRecord, write_rgbd_dataset, write_silhouette_set
 
-__all__ = ["REPO", "build_rgbd_set", "build_silhouette_set", "check_outside_repo", "scene_family"]
+__all__ = ["REPO", "build_rgbd_set", "build_silhouette_set", "check_outside_repo"]
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -60,15 +60,6 @@ def check_outside_repo(out: Path) -> Path:
             "stated) allow evaluating on it, never copying it into the project; choose a folder outside"
         )
     return resolved
-
-
-def scene_family(name: str) -> str:
-    """The data family of a scene name, for breaking results down: ``pcl``, ``uva``, ``mosd``,
-    ``open3d``, ``uc3m depth``, ``uc3m breast`` or ``skeltrack``."""
-    dataset, _, rest = name.partition(":")
-    if dataset == "uc3m":
-        return "uc3m " + rest.split("/", 1)[0]
-    return dataset
 
 
 def build_rgbd_set(root: Path, out: Path, *, progress: bool = True) -> Path:
@@ -96,7 +87,7 @@ def build_rgbd_set(root: Path, out: Path, *, progress: bool = True) -> Path:
     from .run import Progress
 
     out = check_outside_repo(out)
-    trained_on = {s.name for s in depth_scenes(root) if not s.synthetic}
+    trained_on = {s.name for s in labelled_depth_scenes(root) if not s.synthetic}
     scenes = [s for s in labelled_depth_scenes(root) if not s.synthetic]
     bar = Progress(len(scenes), "dataset rgbd", enabled=progress)
     records = []
@@ -110,6 +101,7 @@ def build_rgbd_set(root: Path, out: Path, *, progress: bool = True) -> Path:
                 persons=[p.mask for p in persons],
                 targets=[False] * len(persons),
                 notes=[p.note for p in persons],
+                partial=[p.partial for p in persons],
                 group=scene.group,
                 source=str(scene.path.relative_to(root)),
                 licence=scene.licence,
@@ -118,7 +110,7 @@ def build_rgbd_set(root: Path, out: Path, *, progress: bool = True) -> Path:
                     "sensor": scene.sensor,
                     "family": scene_family(scene.name),
                     "person_sources": [p.source for p in persons],
-                    # fcm-people train learns from every non-synthetic scene of depth_scenes
+                    # fcm-people train learns from every non-synthetic labelled scene
                     "in_shipped_training": scene.name in trained_on,
                 },
             )

@@ -19,7 +19,7 @@ relative to the directory)::
         "color": "frames/0000/color.png" | null,   null: no registered colour
         "intrinsics": {"fx": 567.6, "fy": 567.6, "cx": 320, "cy": 240},
         "floor": [a, b, c, d] | null,              camera frame, metres (PCL's ground_coeffs)
-        "persons": [{"mask": "frames/0000/person-0.png", "target": false, "note": "...",
+        "persons": [{"mask": "frames/0000/person-0.png", "target": false, "note": "...", "partial": false,
                      "pixels": 64266}],
         "group": "uva",                            cross-validation group, see below
         "source": "...", "licence": "...", "synthetic": false,
@@ -27,7 +27,9 @@ relative to the directory)::
       }]
     }
 
-A frame with ``"persons": []`` is a negative: every domain in it is non-human.  ``target``
+A frame with ``"persons": []`` is a negative: every domain in it is non-human.  ``partial``
+marks a person whose head and shoulders are not both in the depth image: don't care (neither a
+miss nor, when a domain matches them, a false human).  ``target``
 says whether the person wears the clothes being searched for (the paper's "specific person");
 it can only be scored on a frame with colour.  ``group`` names the frames that must share a
 cross-validation fold (the same people or the same recorded scene, e.g. ``"uva"`` for the eight
@@ -123,11 +125,13 @@ def read_mask(path: Path, shape: tuple[int, int] | None = None, *, what: str = "
 
 @dataclass(frozen=True)
 class LabelledPerson:
-    """One person of a frame: the instance mask file and whether it is a target."""
+    """One person of a frame: the instance mask file, whether it is a target, and whether only
+    part of them is in the depth image (``partial``: scored as don't care)."""
 
     mask: Path
     target: bool = False
     note: str = ""
+    partial: bool = False
 
 
 @dataclass(frozen=True)
@@ -240,6 +244,7 @@ def _parse_frame(root: Path, n: int, entry: Any) -> LabelledFrame:
                 mask=_file(root, person.get("mask"), f"{where} persons[{k}].mask"),
                 target=bool(person.get("target", False)),
                 note=str(person.get("note", "")),
+                partial=bool(person.get("partial", False)),
             )
         )
     color = entry.get("color")
@@ -313,6 +318,7 @@ class FrameRecord:
     persons: Sequence[np.ndarray] = ()
     targets: Sequence[bool] = ()
     notes: Sequence[str] = ()
+    partial: Sequence[bool] = ()
     group: str = ""
     source: str = ""
     licence: str = ""
@@ -357,6 +363,7 @@ def write_rgbd_dataset(
                     "mask": path.as_posix(),
                     "target": bool(record.targets[k]) if k < len(record.targets) else False,
                     "note": record.notes[k] if k < len(record.notes) else "",
+                    "partial": bool(record.partial[k]) if k < len(record.partial) else False,
                     "pixels": int(np.count_nonzero(mask)),
                 }
             )

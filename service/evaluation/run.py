@@ -21,12 +21,14 @@ from typing import Any
 
 import numpy as np
 
-from service.core.detector import Detector, segment_frame
+from service.core.detector import Detector, Segmentation, segment_frame
 from service.core.frame import Frame
+from service.core.gating import gate_reasons
 
 from .layout import LabelledFrame, RgbdDataset, SilhouetteSet, read_mask
 from .metrics import (
     DETECTED,
+    GATING,
     STAGES,
     PaperMetrics,
     attribute_person,
@@ -111,6 +113,7 @@ class DomainRow:
     truth_human: bool
     truth_target: bool
     target_scored: bool  # the frame has colour and a target model is loaded
+    ignored: bool = False  # it matches a partial person: don't care, in no metric
 
 
 @dataclass
@@ -129,6 +132,8 @@ class PersonRow:
     pieces: int
     human: float | None
     note: str = ""
+    partial: bool = False  # head and shoulders not both in depth: don't care, in no metric
+    reason: str = ""  # for "gating dropped": the size rule or person check that dropped it
 
 
 @dataclass
@@ -152,10 +157,12 @@ def evaluate_frame(
     *,
     targets: Sequence[bool] = (),
     notes: Sequence[str] = (),
+    partial: Sequence[bool] = (),
     group: str = "",
 ) -> FrameResult:
     """Detect, match the gated domains to ``persons`` (bool masks of the frame's shape) and
-    attribute each person to its stage."""
+    attribute each person to its stage.  A domain matched to a ``partial`` person is marked
+    ``ignored`` (don't care)."""
     for k, mask in enumerate(persons):
         if mask.shape != frame.shape:
             raise ValueError(
@@ -192,6 +199,7 @@ def evaluate_frame(
     person_of = {r: (c, v) for r, c, v in pairs}
     domain_of = {c: r for r, c, _ in pairs}
     targets = list(targets) + [False] * (len(persons) - len(targets))
+    partial = list(partial) + [False] * (len(persons) - len(partial))
     scored = frame.color is not None and bool(detector.targets)
 
     result = FrameResult(
@@ -225,6 +233,7 @@ def evaluate_frame(
                 truth_human=person is not None,
                 truth_target=person is not None and bool(targets[person]),
                 target_scored=scored,
+                ignored=person is not None and bool(partial[person]),
             )
         )
     for k, mask in enumerate(persons):
@@ -251,9 +260,18 @@ def evaluate_frame(
                 pieces=outcome.pieces,
                 human=None if matched is None else detection.domains[matched].human,
                 note=notes[k] if k < len(notes) else "",
+                partial=bool(partial[k]),
+                reason=_gating_reason(seg, detector, outcome.best_domain) if outcome.stage == GATING else "",
             )
         )
     return result
+
+
+def _gating_reason(seg: Segmentation, detector: Detector, label: int) -> str:
+    """The person check or the size rules that kept domain ``label`` out of the gate."""
+    if label in seg.set_aside:
+        return seg.set_aside[label]
+    return gate_reasons(seg.stats, detector.config, seg.labelling.reading_box, np.array([label]))[0]
 
 
 # --------------------------------------------------------------------------------------------
@@ -290,8 +308,41 @@ class RgbdEvaluation:
             return NO_TARGET_MODEL
         return ""
 
+    @property
+    def scored_domains(self) -> list[DomainRow]:
+        """The domains the metrics count: all but those matched to a partial person."""
+        return [d for d in self.domains if not d.ignored]
+
+    @property
+    def required_persons(self) -> list[PersonRow]:
+        """The persons a detector must find: all but the partial ones."""
+        return [p for p in self.persons if not p.partial]
+
+    def person_summary(self) -> dict[str, Any]:
+        """The person-level figures: required persons detected, and false humans (said-human
+        domains matching no labelled person) on the frames without people and on the others."""
+        required = self.required_persons
+        negative = [f for f in self.frames if f.n_persons == 0]
+        positive = [f for f in self.frames if f.n_persons > 0]
+
+        def false_humans(frames: list[FrameResult]) -> int:
+            return sum(1 for f in frames for d in f.domains if d.is_human and not d.truth_human)
+
+        detected = sum(1 for p in required if p.stage == DETECTED)
+        return {
+            "required_persons": len(required),
+            "partial_persons": len(self.persons) - len(required),
+            "detected": detected,
+            "true_human": _ratio_or_none(detected, len(required)),
+            "negative_frames": len(negative),
+            "false_humans_on_negative_frames": false_humans(negative),
+            "false_humans_per_negative_frame": _ratio_or_none(false_humans(negative), len(negative)),
+            "frames_with_people": len(positive),
+            "false_humans_on_frames_with_people": false_humans(positive),
+        }
+
     def metrics(self) -> PaperMetrics:
-        rows = self.domains
+        rows = self.scored_domains
         return paper_metrics(
             np.array([d.truth_human for d in rows], dtype=bool),
             np.array([d.is_human for d in rows], dtype=bool),
@@ -302,11 +353,11 @@ class RgbdEvaluation:
         )
 
     def stage_counts(self) -> dict[str, int]:
-        counts = Counter(p.stage for p in self.persons)
+        counts = Counter(p.stage for p in self.required_persons)
         return {stage: counts.get(stage, 0) for stage in STAGES}
 
     def human_curve(self) -> list[dict[str, Any]]:
-        rows = self.domains
+        rows = self.scored_domains
         return human_curve(
             np.array([d.human for d in rows]), np.array([d.truth_human for d in rows], dtype=bool)
         )
@@ -314,7 +365,7 @@ class RgbdEvaluation:
     def target_curve(self) -> list[dict[str, Any]]:
         if self.target_note():
             return []
-        rows = [d for d in self.domains if d.target_scored]
+        rows = [d for d in self.scored_domains if d.target_scored]
         return target_curve(
             np.array([np.nan if d.target is None else d.target for d in rows]),
             np.array([d.is_human for d in rows], dtype=bool),
@@ -347,6 +398,7 @@ def evaluate_rgbd(
             masks,
             targets=[p.target for p in labelled.persons],
             notes=[p.note for p in labelled.persons],
+            partial=[p.partial for p in labelled.persons],
             group=labelled.group,
         )
         results.append(result)
@@ -376,6 +428,10 @@ def evaluate_rgbd(
         },
         notes=notes,
     )
+
+
+def _ratio_or_none(num: int, den: int) -> float | None:
+    return num / den if den else None
 
 
 def _in_shipped_training(frame: LabelledFrame) -> bool:
@@ -434,7 +490,7 @@ def _cell(value: Any) -> Any:
 def frame_table(evaluation: RgbdEvaluation) -> list[dict[str, Any]]:
     rows = []
     for f in evaluation.frames:
-        stages = Counter(p.stage for p in f.persons)
+        stages = Counter(p.stage for p in f.persons if not p.partial)
         rows.append(
             {
                 "frame": f.frame,
@@ -443,9 +499,9 @@ def frame_table(evaluation: RgbdEvaluation) -> list[dict[str, Any]]:
                 "persons": f.n_persons,
                 "domains": f.n_domains,
                 "gated": f.n_gated,
-                "human_domains": sum(d.truth_human for d in f.domains),
-                "said_human": sum(d.is_human for d in f.domains),
-                "correct_human": sum(d.truth_human and d.is_human for d in f.domains),
+                "human_domains": sum(d.truth_human and not d.ignored for d in f.domains),
+                "said_human": sum(d.is_human and not d.ignored for d in f.domains),
+                "correct_human": sum(d.truth_human and d.is_human and not d.ignored for d in f.domains),
                 "false_human": sum(not d.truth_human and d.is_human for d in f.domains),
                 "correct_non_human": sum(not d.truth_human and not d.is_human for d in f.domains),
                 **{stage.replace(" ", "_"): stages.get(stage, 0) for stage in STAGES},
@@ -539,6 +595,7 @@ def write_rgbd_report(evaluation: RgbdEvaluation, out: Path) -> dict[str, Path]:
         "persons": {
             "labelled": len(evaluation.persons),
             "stages": evaluation.stage_counts(),
+            **evaluation.person_summary(),
         },
         "best_human_threshold": best_human,
         "best_target_threshold": best_target,
@@ -549,6 +606,10 @@ def write_rgbd_report(evaluation: RgbdEvaluation, out: Path) -> dict[str, Path]:
     }
     files["metrics"].write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     return files
+
+
+def _per_frame(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f}"
 
 
 def summary_lines(evaluation: RgbdEvaluation) -> list[str]:
@@ -568,9 +629,21 @@ def summary_lines(evaluation: RgbdEvaluation) -> list[str]:
         "",
         *format_metrics(metrics),
         "",
-        f"persons: {stages[DETECTED]} of {len(persons)} detected"
+        f"persons: {stages[DETECTED]} of {len(evaluation.required_persons)} detected"
+        + (
+            f" ({len(persons) - len(evaluation.required_persons)} partial persons, don't care)"
+            if len(persons) != len(evaluation.required_persons)
+            else ""
+        )
         + ("; missed: " + ", ".join(f"{s} {n}" for s, n in missed.items()) if missed else ""),
     ]
+    summary = evaluation.person_summary()
+    lines.append(
+        f"false humans: {summary['false_humans_on_negative_frames']} on {summary['negative_frames']} frames "
+        f"without people ({_per_frame(summary['false_humans_per_negative_frame'])} per frame), "
+        f"{summary['false_humans_on_frames_with_people']} on {summary['frames_with_people']} frames "
+        "with people"
+    )
     best = _best(evaluation.human_curve())
     if best is not None:
         lines.append(
