@@ -3,9 +3,11 @@
     python docker/check_deployment.py --http http://127.0.0.1:8000 --zenoh tcp/127.0.0.1:7447 \
         [--zenoh-mode peer|client] [--robot ci] [--timeout 30]
 
-The reference is ``fcm-people detect --json`` run here, on the host, on the same files
-(tests/fixtures/office1_depth_mm.png + office1_rgb.png, intrinsics 525,525,320,240, no floor):
-the deployment must return the same domains (timings aside) over HTTP multipart, as a Zenoh
+The reference is ``fcm-people detect --json`` run here, on the host, on the same files: the
+person of tests/fixtures/person.pcd (its depth written to a 16-bit PNG, its intrinsics, one
+person) and office1 with its colour (tests/fixtures/office1_depth_mm.png + office1_rgb.png,
+525,525,320,240: nobody, so no domain passes the person checks, but the colour path runs).
+The deployment must return the same domains (timings aside) over HTTP multipart, as a Zenoh
 publication on ``fcm/<robot>/detections`` for a wire frame published on ``fcm/<robot>/frame``,
 and as the reply of a query on ``fcm/<robot>/detect``.  Exits non-zero naming the first failure.
 Needs the project importable (``pip install -e .``) for ``client.wire`` and the CLI.
@@ -19,6 +21,7 @@ import math
 import queue
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -31,12 +34,32 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from client import wire  # noqa: E402
-from service.core.io import read_color_image, read_depth_image  # noqa: E402
+from service.core.io import frame_from_pcd, read_color_image, read_depth_image  # noqa: E402
 
 FIXTURES = REPO / "tests" / "fixtures"
-DEPTH = FIXTURES / "office1_depth_mm.png"
-RGB = FIXTURES / "office1_rgb.png"
-INTRINSICS = "525,525,320,240"
+
+
+class Fixture:
+    """One frame as files: a depth PNG, an optional colour image, intrinsics ``fx,fy,cx,cy``."""
+
+    def __init__(self, name: str, depth: Path, rgb: Path | None, intrinsics: str) -> None:
+        self.name, self.depth, self.rgb, self.intrinsics = name, depth, rgb, intrinsics
+
+
+def fixtures(folder: Path) -> list[Fixture]:
+    import cv2
+
+    person = frame_from_pcd(FIXTURES / "person.pcd")
+    depth = folder / "person_depth.png"
+    if not cv2.imwrite(str(depth), person.depth):
+        raise CheckFailed(f"cannot write {depth}")
+    k = person.intrinsics
+    return [
+        Fixture("person", depth, None, f"{k.fx},{k.fy},{k.cx},{k.cy}"),
+        Fixture(
+            "office1", FIXTURES / "office1_depth_mm.png", FIXTURES / "office1_rgb.png", "525,525,320,240"
+        ),
+    ]
 
 
 class CheckFailed(Exception):
@@ -79,8 +102,10 @@ def _check_result(what: str, result: dict[str, Any], reference: dict[str, Any], 
         raise CheckFailed(f"{what}: error {result['error']}")
     if result.get("frame_id") != frame_id:
         raise CheckFailed(f"{what}: frame_id {result.get('frame_id')!r}, expected {frame_id!r}")
-    if not result.get("domains"):
-        raise CheckFailed(f"{what}: no domains in {json.dumps(result)[:300]}")
+    if len(result.get("domains", [])) != len(reference["domains"]):
+        raise CheckFailed(
+            f"{what}: {len(result.get('domains', []))} domains, the host CLI {len(reference['domains'])}"
+        )
     if "total_ms" not in result.get("timings", {}):
         raise CheckFailed(f"{what}: no timings.total_ms")
     where = _same(result["domains"], reference["domains"], "domains")
@@ -93,29 +118,17 @@ def _check_result(what: str, result: dict[str, Any], reference: dict[str, Any], 
     )
 
 
-def reference() -> dict[str, Any]:
-    argv = [
-        sys.executable,
-        "-m",
-        "service.cli",
-        "detect",
-        "--depth",
-        str(DEPTH),
-        "--color",
-        str(RGB),
-        "--intrinsics",
-        INTRINSICS,
-        "--json",
-    ]
+def reference(fixture: Fixture) -> dict[str, Any]:
+    argv = [sys.executable, "-m", "service.cli", "detect", "--depth", str(fixture.depth)]
+    argv += ["--color", str(fixture.rgb)] if fixture.rgb is not None else []
+    argv += ["--intrinsics", fixture.intrinsics, "--json"]
     out = subprocess.run(argv, cwd=REPO, check=True, capture_output=True, text=True, timeout=120).stdout
     result = json.loads(out)
-    if not result["domains"]:
-        raise CheckFailed("the host CLI found no domains on the fixture: nothing to compare")
-    _log(f"host `fcm-people detect --json`: {len(result['domains'])} domains")
+    _log(f"host `fcm-people detect --json` on {fixture.name}: {len(result['domains'])} domains")
     return result
 
 
-def check_http(base: str, ref: dict[str, Any], timeout: float) -> None:
+def check_http(base: str, fixture: Fixture, ref: dict[str, Any], timeout: float) -> None:
     with httpx.Client(base_url=base, timeout=timeout) as http:
         for path in ("/healthz", "/readyz"):
             response = http.get(path)
@@ -125,16 +138,17 @@ def check_http(base: str, ref: dict[str, Any], timeout: float) -> None:
         models = http.get("/v1/models")
         if models.status_code != 200:
             raise CheckFailed(f"GET /v1/models: {models.status_code}")
-        files = {
-            "depth": (DEPTH.name, DEPTH.read_bytes(), "image/png"),
-            "color": (RGB.name, RGB.read_bytes(), "image/png"),
-        }
+        files = {"depth": (fixture.depth.name, fixture.depth.read_bytes(), "image/png")}
+        if fixture.rgb is not None:
+            files["color"] = (fixture.rgb.name, fixture.rgb.read_bytes(), "image/png")
         started = time.perf_counter()
-        response = http.post("/v1/detect", files=files, data={"intrinsics": INTRINSICS, "frame_id": "http-1"})
+        data = {"intrinsics": fixture.intrinsics, "frame_id": f"http-{fixture.name}"}
+        response = http.post("/v1/detect", files=files, data=data)
         elapsed = (time.perf_counter() - started) * 1000
         if response.status_code != 200:
             raise CheckFailed(f"POST /v1/detect (multipart): {response.status_code} {response.text[:300]}")
-        _check_result(f"HTTP multipart ({elapsed:.0f} ms round trip)", response.json(), ref, "http-1")
+        what = f"HTTP multipart, {fixture.name} ({elapsed:.0f} ms round trip)"
+        _check_result(what, response.json(), ref, f"http-{fixture.name}")
 
 
 def _wait_matching(entity: Any, timeout: float) -> None:
@@ -153,10 +167,12 @@ def _wait_matching(entity: Any, timeout: float) -> None:
         listener.undeclare()
 
 
-def check_zenoh(endpoint: str, mode: str, robot: str, ref: dict[str, Any], timeout: float) -> None:
-    depth = read_depth_image(DEPTH)
-    rgb = read_color_image(RGB)
-    intrinsics = tuple(float(v) for v in INTRINSICS.split(","))
+def check_zenoh(
+    endpoint: str, mode: str, robot: str, fixture: Fixture, ref: dict[str, Any], timeout: float
+) -> None:
+    depth = read_depth_image(fixture.depth)
+    rgb = None if fixture.rgb is None else read_color_image(fixture.rgb)
+    intrinsics = tuple(float(v) for v in fixture.intrinsics.split(","))
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -173,7 +189,7 @@ def check_zenoh(endpoint: str, mode: str, robot: str, ref: dict[str, Any], timeo
             f"fcm/{robot}/frame", congestion_control=zenoh.CongestionControl.BLOCK
         )
         _wait_matching(publisher, timeout)
-        frame_id = f"{robot}-pub-1"
+        frame_id = f"{robot}-pub-{fixture.name}"
         started = time.perf_counter()
         publisher.put(wire.encode_frame(depth, intrinsics=intrinsics, color=rgb, frame_id=frame_id))
         deadline = time.monotonic() + timeout
@@ -191,7 +207,7 @@ def check_zenoh(endpoint: str, mode: str, robot: str, ref: dict[str, Any], timeo
 
         querier = session.declare_querier(f"fcm/{robot}/detect", timeout=timeout)
         _wait_matching(querier, timeout)
-        frame_id = f"{robot}-query-1"
+        frame_id = f"{robot}-query-{fixture.name}"
         started = time.perf_counter()
         replies = list(
             querier.get(payload=wire.encode_frame(depth, intrinsics=intrinsics, color=rgb, frame_id=frame_id))
@@ -218,11 +234,16 @@ def main() -> int:
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds any one wait may take")
     args = parser.parse_args()
     try:
-        ref = reference()
-        if args.http:
-            check_http(args.http, ref, args.timeout)
-        if args.zenoh:
-            check_zenoh(args.zenoh, args.zenoh_mode, args.robot, ref, args.timeout)
+        with tempfile.TemporaryDirectory() as folder:
+            chosen = fixtures(Path(folder))
+            refs = [reference(f) for f in chosen]
+            if not any(ref["domains"] for ref in refs):
+                raise CheckFailed("the host CLI found no domain on any fixture: nothing to compare")
+            for fixture, ref in zip(chosen, refs, strict=True):
+                if args.http:
+                    check_http(args.http, fixture, ref, args.timeout)
+                if args.zenoh:
+                    check_zenoh(args.zenoh, args.zenoh_mode, args.robot, fixture, ref, args.timeout)
     except (CheckFailed, httpx.HTTPError, zenoh.ZError, subprocess.SubprocessError) as exc:
         print(f"check_deployment: FAIL: {exc}", file=sys.stderr)
         return 1
