@@ -89,7 +89,8 @@ def rejoin_heads(labelling: Labelling, depth: np.ndarray, config: DetectorConfig
         found = np.where(in_image, labels[below, cols], -1)
         # the first pixel below each column, within rejoin_gap_px rows, of another domain at
         # about the head's depth (background seen between chin and chest is skipped)
-        step = np.abs(depth[below, cols].astype(np.int32) - depth[lowest, x0 + columns].astype(np.int32)[None, :])
+        own = depth[lowest, x0 + columns].astype(np.int32)[None, :]
+        step = np.abs(depth[below, cols].astype(np.int32) - own)
         hit = (found >= 0) & (found != head) & (step < config.rejoin_step_mm)
         first = np.argmax(hit, axis=0)
         has = hit[first, np.arange(len(columns))]
