@@ -1,11 +1,11 @@
 """Typed results, parsed from the service's JSON (no pydantic).
 
-A detection is ``{"frame_id", "domains": [...], "timings": {...}}`` (``detection_to_dict`` in the
-service), or the error payload ``{"error": {"code", "message"}, "frame_id"}``.  An enrolment is
-``{"target": {...}, "replaced", "warnings", "timings"}`` and a target ``{"name", "threshold",
-"fuzziness", "fixed", "n_positives", "negatives", "date", "provenance"}`` (``enrolment_to_dict``
-and ``target_info`` in ``service.targets``).  Unknown keys are ignored, so a newer service can
-add fields without breaking older robots.
+A detection is ``{"frame_id", "floor": {"plane", "source"}, "domains": [...], "timings": {...}}``
+(``detection_to_dict`` in the service), or the error payload ``{"error": {"code", "message"},
+"frame_id"}``.  An enrolment is ``{"target": {...}, "replaced", "warnings", "timings"}`` and a
+target ``{"name", "threshold", "fuzziness", "fixed", "n_positives", "negatives", "date",
+"provenance"}`` (``enrolment_to_dict`` and ``target_info`` in ``service.targets``).  Unknown keys
+are ignored, so a newer service can add fields without breaking older robots.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ __all__ = [
     "DetectionResult",
     "DomainResult",
     "EnrolmentResult",
+    "FloorResult",
     "TargetInfo",
     "parse_enrolment",
     "parse_result",
@@ -58,11 +59,36 @@ class DomainResult:
     targets: Mapping[str, tuple[float, bool]] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class FloorResult:
+    """The floor a detection removed: ``plane`` ``(a, b, c, d)`` in the camera frame, metres, unit
+    normal up (``d`` = the camera's height above it) or None, and ``source``: ``"given"``,
+    ``"refined"`` (the given one fitted in the frame), ``"fitted"`` (found in the frame) or
+    ``"none"`` (nothing removed)."""
+
+    plane: tuple[float, float, float, float] | None
+    source: str
+
+
+def _floor(value: Any) -> FloorResult | None:
+    if value is None:
+        return None
+    if not isinstance(value, Mapping):
+        raise DetectError(f"result: 'floor' is a {type(value).__name__}, expected an object")
+    try:
+        plane = value.get("plane")
+        a, b, c, d = (float(v) for v in plane) if plane is not None else (0.0, 0.0, 0.0, 0.0)
+        return FloorResult(None if plane is None else (a, b, c, d), str(value["source"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DetectError(f"result: 'floor' is malformed ({exc!r})") from None
+
+
 @dataclass(frozen=True, eq=False)
 class DetectionResult:
     """The service's answer for one frame.
 
-    ``error`` is None for a detection; for an error payload received while streaming it holds
+    ``floor`` is the floor the service removed (None in an error payload, or from a service that
+    does not say);  ``error`` is None for a detection; for an error payload received while streaming it holds
     the :class:`~client.errors.ServiceError` and ``domains`` is empty (request/reply calls raise
     it instead).  ``latency_ms`` is measured by the client, from just before the frame was
     sent to the arrival of its result (None when unknown).  ``raw`` is the JSON object as
@@ -73,6 +99,7 @@ class DetectionResult:
     domains: tuple[DomainResult, ...] = ()
     timings: Mapping[str, float] = field(default_factory=dict)
     error: ServiceError | None = None
+    floor: FloorResult | None = None
     latency_ms: float | None = None
     raw: Mapping[str, Any] = field(default_factory=dict)
 
@@ -172,6 +199,7 @@ def parse_result(
         frame_id="" if frame_id is None else str(frame_id),
         domains=tuple(_domain(d, i) for i, d in enumerate(domains)),
         timings={str(k): float(v) for k, v in timings.items()},
+        floor=_floor(value.get("floor")),
         latency_ms=latency_ms,
         raw=value,
     )

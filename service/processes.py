@@ -68,8 +68,10 @@ exit on their own when the parent's end of the pipe closes.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
+import math
 import multiprocessing
 import os
 import queue
@@ -85,7 +87,9 @@ from typing import Any
 import numpy as np
 
 from client import wire
-from service.core.frame import Frame, FrameError
+from service.core.floor_fit import FloorFit
+from service.core.frame import FloorPlane, Frame, FrameError
+from service.floor_tracker import FloorTracker
 from service.frames import FrameTooLarge, wire_to_frame
 from service.memory import freeze_startup_objects, keep_freed_heap
 from service.recent import CachedDomain, CachedFrame, RecentFrames
@@ -117,6 +121,7 @@ class Outcome:
     frame_id: str
     n_domains: int  # gated domains in the result
     png: bytes | None = None  # the overlay, when asked for
+    floor: tuple[tuple[float, float, float, float] | None, str] | None = None  # (plane, source) removed
 
 
 # --------------------------------------------------------------------------------------------
@@ -150,12 +155,40 @@ def run_detection(
     max_bytes: int,
     max_pixels: int,
     overlay: bool = False,
+    floors: FloorTracker | None = None,
 ) -> Outcome:
     """Detect one frame (wire bytes, or a function building the ``Frame``) for ``robot``.
 
     Runs in the caller's thread (``processes is None``) or in a worker process; keeps the frame
-    in ``recent`` when it has a frame id.  See the module docstring.
+    in ``recent`` when it has a frame id.  With ``floors``, a frame that comes without a floor is
+    fitted near the robot's tracked floor (the prior of ``fit_floor``), and the floor the frame
+    used is folded into the robot's track.  See the module docstring.
     """
+    now = time.monotonic()
+    prior = None if floors is None else floors.prior(robot, now)
+    outcome = _run_detection(
+        source, robot, detector=detector, recent=recent, processes=processes, max_bytes=max_bytes,
+        max_pixels=max_pixels, overlay=overlay, floor_prior=prior,
+    )  # fmt: skip
+    if floors is not None and outcome.floor is not None:
+        plane, used = outcome.floor
+        fit = FloorFit(None if plane is None else FloorPlane(*plane), used, 0, math.nan, "detected")  # type: ignore[arg-type]
+        floors.update(robot, fit, now)
+    return outcome
+
+
+def _run_detection(
+    source: bytes | Callable[[], Frame],
+    robot: str,
+    *,
+    detector: Any,
+    recent: RecentFrames | None,
+    processes: DetectionProcesses | None,
+    max_bytes: int,
+    max_pixels: int,
+    overlay: bool,
+    floor_prior: FloorPlane | None,
+) -> Outcome:
     if processes is not None:
         if isinstance(source, bytes | bytearray | memoryview):
             data, decode_ms, limit = bytes(source), 0.0, max_bytes
@@ -164,18 +197,13 @@ def run_detection(
             frame = source()
             decode_ms = (time.perf_counter() - start) * 1000.0
             data, limit = _frame_wire(frame), wire.frame_bytes_bound(max_pixels)
-        outcome, cached = processes.detect(data, keep=recent is not None, overlay=overlay, max_bytes=limit)
+        outcome, cached = processes.detect(
+            data, keep=recent is not None, overlay=overlay, max_bytes=limit, floor_prior=floor_prior
+        )
         if cached is not None and recent is not None:
             recent.put(_cached_entry(robot, cached))
         if decode_ms:
-            outcome = Outcome(
-                outcome.result,
-                outcome.timings,
-                outcome.decode_ms + decode_ms,
-                outcome.frame_id,
-                outcome.n_domains,
-                outcome.png,
-            )
+            outcome = dataclasses.replace(outcome, decode_ms=outcome.decode_ms + decode_ms)
         return outcome
     start = time.perf_counter()
     if isinstance(source, bytes | bytearray | memoryview):
@@ -185,11 +213,11 @@ def run_detection(
     decode_ms = (time.perf_counter() - start) * 1000.0
     try:
         if recent is not None and frame.frame_id:
-            analysis = detector.detect_kept(frame)
+            analysis = detector.detect_kept(frame, floor_prior=floor_prior)
             recent.keep(robot, frame, analysis)
             detection = analysis.detection
         else:
-            detection = detector.detect(frame)
+            detection = detector.detect(frame, floor_prior=floor_prior)
     except FrameError as exc:
         exc.frame_id = frame.frame_id  # type: ignore[attr-defined]
         raise
@@ -217,6 +245,7 @@ def _outcome(detection: Any, frame: Frame, decode_ms: float, overlay: bool) -> O
     from service.core.results import detection_to_json
 
     png = _overlay_png(detection, frame) if overlay else None
+    floor = None if detection.floor is None else (detection.floor.plane, detection.floor.source)
     return Outcome(
         detection_to_json(detection),
         dict(detection.timings),
@@ -224,6 +253,7 @@ def _outcome(detection: Any, frame: Frame, decode_ms: float, overlay: bool) -> O
         detection.frame_id,
         len(detection.domains),
         png,
+        floor,
     )
 
 
@@ -292,14 +322,15 @@ class _WorkerState:
         decode_ms = (time.perf_counter() - start) * 1000.0
         detector = self.detector
         keep = bool(header["keep"]) and bool(frame.frame_id)
+        prior = None if header.get("floor_prior") is None else FloorPlane(*header["floor_prior"])
         cached = None
         try:
             if keep:
-                analysis = detector.detect_kept(frame)
+                analysis = detector.detect_kept(frame, floor_prior=prior)
                 detection = analysis.detection
                 cached = self._cached(detector, frame, analysis)
             else:
-                detection = detector.detect(frame)
+                detection = detector.detect(frame, floor_prior=prior)
         except FrameError as exc:
             exc.frame_id = frame.frame_id  # type: ignore[attr-defined]
             raise
@@ -312,6 +343,7 @@ class _WorkerState:
             "n_domains": outcome.n_domains,
             "cached": cached,
             "png_len": 0 if outcome.png is None else len(outcome.png),
+            "floor": outcome.floor,
         }
         return reply, outcome.result + (outcome.png or b"")
 
@@ -592,11 +624,18 @@ class DetectionProcesses:
     # -- tasks -------------------------------------------------------------------------------
 
     def detect(
-        self, data: bytes, *, keep: bool = False, overlay: bool = False, max_bytes: int | None = None
+        self,
+        data: bytes,
+        *,
+        keep: bool = False,
+        overlay: bool = False,
+        max_bytes: int | None = None,
+        floor_prior: FloorPlane | None = None,
     ) -> tuple[Outcome, dict[str, Any] | None]:
         """Detect the wire frame ``data`` in a worker: the outcome and, when ``keep`` and the
         frame has a frame id, what the recent-frames cache keeps of it.  ``max_bytes`` is the
-        frame's byte limit (default ``max_frame_bytes``)."""
+        frame's byte limit (default ``max_frame_bytes``); ``floor_prior`` the plane to fit the
+        floor near when the frame has none."""
         worker = self._take_idle()
         with self._lock:
             version, target_set = self.version, self._target_set
@@ -605,6 +644,7 @@ class DetectionProcesses:
             "overlay": overlay,
             "max_bytes": self.max_frame_bytes if max_bytes is None else int(max_bytes),
             "targets": target_set if worker.version != version else None,
+            "floor_prior": None if floor_prior is None else list(floor_prior.as_tuple()),
         }
         try:
             reply, body = self._exchange(worker, json.dumps(task).encode(), data)
@@ -623,8 +663,15 @@ class DetectionProcesses:
                 split = len(body) - int(reply["png_len"])
                 body, png = body[:split], body[split:]
             timings = {k: float(v) for k, v in reply["timings"].items()}
+            floor = reply.get("floor")
             outcome = Outcome(
-                body, timings, float(reply["decode_ms"]), str(reply["frame_id"]), int(reply["n_domains"]), png
+                body,
+                timings,
+                float(reply["decode_ms"]),
+                str(reply["frame_id"]),
+                int(reply["n_domains"]),
+                png,
+                None if floor is None else (None if floor[0] is None else tuple(floor[0]), str(floor[1])),
             )
             return outcome, reply["cached"]
         if status in ("too_large", "bad_frame"):

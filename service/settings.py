@@ -95,6 +95,13 @@ class Settings(BaseSettings):
         8, ge=1, le=1024, description="HTTP detections admitted at once (running + waiting); more get 503"
     )
 
+    # floors
+    floor_tracking: bool = Field(
+        True,
+        description="each Zenoh robot's floor fitted frame by frame, smoothed, and the prior of its next "
+        "frame's fit (service/floor_tracker.py); off: every frame is fitted on its own, as the CLI does",
+    )
+
     # enrolment by reference
     enrol_cache_frames: int = Field(
         32,

@@ -96,6 +96,7 @@ from client import wire
 from client.zenoh_sender import zenoh_config  # one config builder for robots and service
 from service.core.detector import Detector
 from service.core.frame import FrameError
+from service.floor_tracker import FloorTracker
 from service.frames import FrameTooLarge, frame_from_wire
 from service.processes import WorkerFailed, run_detection
 
@@ -140,6 +141,7 @@ class ZenohOptions:
     max_robots: int = 32
     max_frame_bytes: int = wire.DEFAULT_MAX_BYTES
     max_frame_pixels: int = wire.DEFAULT_MAX_PIXELS
+    floor_tracking: bool = True  # as Settings.floor_tracking
 
     def __post_init__(self) -> None:
         if self.mode is not None and self.mode not in ("peer", "client", "router"):
@@ -194,6 +196,7 @@ def _options_from_settings(settings: Any) -> ZenohOptions:
         max_pending_queries=settings.max_inflight,
         max_frame_bytes=settings.max_body_bytes,
         max_frame_pixels=settings.max_frame_pixels,
+        floor_tracking=settings.floor_tracking,
     )
 
 
@@ -370,10 +373,15 @@ class ZenohFront:
         *,
         targets: Any = None,
         processes: Any = None,
+        floors: FloorTracker | None = None,
     ) -> None:
         self.detector = detector
         self.processes = processes  # service.processes.DetectionProcesses, or None: detect here
         self.options = ZenohOptions.from_settings(settings)
+        # each robot's floor, fitted frame by frame, smoothed: the prior of its next frame's fit
+        if floors is None and self.options.floor_tracking:
+            floors = FloorTracker(self.options.max_robots)
+        self.floors = floors
         self.metrics = metrics
         self.targets = targets
         prefix = self.options.prefix
@@ -615,7 +623,8 @@ class ZenohFront:
         """Wire bytes -> encoded result and the stage timings; raises :class:`_Rejected`.
 
         The timings are the detector's (as in the result) plus ``decode_ms`` for the metrics.
-        A frame with a frame id is kept among the registry's recent frames under ``robot``.
+        A frame with a frame id is kept among the registry's recent frames under ``robot``; a
+        frame without a floor is fitted near the robot's tracked floor (``self.floors``).
         Detection goes through :func:`service.processes.run_detection` (in this thread, or in
         a detection process when the front end was given ``processes``).
         """
@@ -628,6 +637,7 @@ class ZenohFront:
                 processes=self.processes,
                 max_bytes=self.options.max_frame_bytes,
                 max_pixels=self.options.max_frame_pixels,
+                floors=self.floors,
             )
         except FrameTooLarge as exc:
             raise _Rejected("payload_too_large", str(exc), getattr(exc, "frame_id", None)) from None

@@ -551,7 +551,11 @@ def zenoh_service() -> Iterator[str]:
     from service.zenoh_front import ZenohFront, ZenohOptions
 
     endpoint = _free_endpoint()
-    options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
+    # every frame fitted on its own, as the CLI the results are compared with (robots here send
+    # the same frame again and again: a tracked floor would be the prior of the next fit)
+    options = ZenohOptions(
+        mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, floor_tracking=False
+    )
     with ZenohFront(load_detector(), options):
         yield endpoint
 

@@ -62,9 +62,11 @@ def test_real_negative_frame_gives_no_human(detector: Detector) -> None:
 def test_result_fields_and_json(detector: Detector, person_frame: Frame) -> None:
     detection = detector.detect(person_frame)
     data = json.loads(json.dumps(detection_to_dict(detection)))
-    assert set(data) == {"frame_id", "domains", "timings"}
+    assert set(data) == {"frame_id", "floor", "domains", "timings"}
     assert data["frame_id"] == "person.pcd"
-    stages = {"labelling_ms", "gating_ms", "descriptors_ms", "shape_fcm_ms"}
+    # a close upper body: no floor in view, so none removed (heights along -y)
+    assert data["floor"] == {"plane": None, "source": "none"}
+    stages = {"floor_ms", "labelling_ms", "candidates_ms", "gating_ms", "descriptors_ms", "shape_fcm_ms"}
     assert stages <= set(data["timings"])
     assert data["timings"]["total_ms"] == pytest.approx(
         sum(v for k, v in data["timings"].items() if k != "total_ms"), abs=1e-3

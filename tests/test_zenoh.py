@@ -29,7 +29,7 @@ from fixture_frames import office_frame
 
 from client import wire
 from service.core.detector import Detector
-from service.core.frame import Frame
+from service.core.frame import FloorPlane, Frame
 from service.core.io import frame_from_pcd
 from service.core.loading import load_detector
 from service.core.results import Detection, detection_to_dict
@@ -163,11 +163,11 @@ class GatedDetector:
         self.gate = threading.Event()
         self.entered = threading.Semaphore(0)
 
-    def detect(self, frame: Frame) -> Detection:
+    def detect(self, frame: Frame, *, floor_prior: FloorPlane | None = None) -> Detection:
         self.entered.release()
         if not self.gate.wait(WAIT):
             raise AssertionError("the gate was never opened")
-        return self.detector.detect(frame)
+        return self.detector.detect(frame, floor_prior=floor_prior)
 
     def wait_entered(self, timeout: float = WAIT) -> None:
         assert self.entered.acquire(timeout=timeout), "no frame reached the detector"
@@ -502,11 +502,11 @@ def test_an_unexpected_detector_error_is_counted_and_does_not_kill_the_worker(
     class Flaky:
         calls = 0
 
-        def detect(self, frame: Frame) -> Detection:
+        def detect(self, frame: Frame, *, floor_prior: FloorPlane | None = None) -> Detection:
             Flaky.calls += 1
             if Flaky.calls <= 3:  # more failures than workers
                 raise RuntimeError("boom")
-            return detector.detect(frame)
+            return detector.detect(frame, floor_prior=floor_prior)
 
     front, metrics = serve(Flaky())
     with open_session("peer", connect=[endpoint]) as robot:
@@ -548,8 +548,13 @@ def test_a_burst_keeps_only_the_newest_frame(
         gated.gate.set()
         seen = results.until(f"burst-{burst - 1}")
         assert [r["frame_id"] for r in seen] == ["burst-0", f"burst-{burst - 1}"]
+        # the robot's first frame left its floor in the robot's track: the newest frame's floor
+        # was fitted near it, as here
+        first = detector.detect(office)
+        assert first.floor is not None and first.floor.plane is not None
+        newest = detector.detect(office, floor_prior=FloorPlane(*first.floor.plane))
         assert without_timings(seen[-1]) == without_timings(
-            detection_to_dict(detector.detect(office)) | {"frame_id": f"burst-{burst - 1}"}
+            detection_to_dict(newest) | {"frame_id": f"burst-{burst - 1}"}
         )
     metrics.wait_for(lambda c: c["published"] == 2)
     assert metrics.calls["dropped"] == burst - 2
@@ -653,3 +658,39 @@ def test_a_process_with_the_front_end_exits_promptly(endpoint: str, ending: str)
     child = _run_child(_CHILD.format(endpoint=endpoint, ending=ending))
     assert child.returncode == 0, child.stderr
     assert "closed in" in child.stdout
+
+
+def test_each_robots_floor_is_tracked_and_is_the_prior_of_its_next_fit(
+    serve: Any, endpoint: str, detector: Detector, office: Frame
+) -> None:
+    """office1's floor is a 4 % patch: a fit near the tracked plane lands elsewhere than a fit on
+    its own, which shows the prior at work; another robot starts on its own."""
+    front, _ = serve(detector)
+    alone = detector.detect(office)
+    assert alone.floor is not None and alone.floor.source == "fitted" and alone.floor.plane is not None
+    tracked = detector.detect(office, floor_prior=FloorPlane(*alone.floor.plane))
+    assert tracked.floor is not None and tracked.floor.plane != alone.floor.plane
+    with open_session("peer", connect=[endpoint]) as robot:
+        results: queue.Queue[dict[str, Any]] = queue.Queue()
+        robot.declare_subscriber(
+            "fcm/*/detections", lambda s: results.put(wire.decode_result(s.payload.to_bytes()))
+        )
+        publishers = {name: robot.declare_publisher(f"fcm/{name}/frame") for name in ("r1", "r2")}
+        wait_matching(publishers["r1"])
+        wait_matching(publishers["r2"])
+        floors = []
+        for name, frame_id in (("r1", "a"), ("r1", "b"), ("r2", "c")):
+            publishers[name].put(
+                wire.encode_frame(office.depth, intrinsics=office.intrinsics.as_tuple(), frame_id=frame_id)
+            )
+            result = results.get(timeout=WAIT)
+            assert result["frame_id"] == frame_id
+            floors.append(result["floor"])
+    plane = [round(v, 6) for v in alone.floor.plane]
+    assert floors[0] == {"plane": plane, "source": "fitted"}  # r1's first frame: on its own
+    assert floors[1] == {
+        "plane": [round(v, 6) for v in tracked.floor.plane],
+        "source": "fitted",
+    }  # near r1's track
+    assert floors[2] == floors[0]  # r2 has no track yet
+    assert front.floors is not None and len(front.floors) == 2

@@ -75,8 +75,23 @@ class DomainResult(BaseModel):
     )
 
 
+class FloorResult(BaseModel):
+    plane: list[float] | None = Field(
+        description="[a, b, c, d]: a*x + b*y + c*z + d = 0 in the camera frame, metres, unit normal up "
+        "(d is the camera's height above it); null when no floor was removed",
+        min_length=4,
+        max_length=4,
+    )
+    source: Literal["given", "refined", "fitted", "none"] = Field(
+        description="given: the frame's floor as it came; refined: the frame's floor fitted in the frame "
+        "near itself; fitted: found in the frame (none given); none: none given and none visible "
+        "(nothing removed, heights along the camera's -y)"
+    )
+
+
 class DetectResponse(BaseModel):
     frame_id: str
+    floor: FloorResult = Field(description="the floor removed before the 50 mm labelling (paper 2.1)")
     domains: list[DomainResult]
     timings: dict[str, float] = Field(description="milliseconds per stage, with total_ms")
 

@@ -45,7 +45,7 @@ from .models import (
     shape_feature_spec,
 )
 from .person_checks import person_checks
-from .results import Detection, Domain, TargetMatch
+from .results import Detection, Domain, FloorUsed, TargetMatch
 
 __all__ = ["Analysis", "Detector", "Segmentation", "choose_floor", "colour_lut", "segment_frame"]
 
@@ -369,6 +369,9 @@ class Detector:
             frame_id=frame.frame_id,
             shape=frame.shape,
             n_domains=seg.labelling.n_domains,
+            floor=FloorUsed(
+                None if seg.floor.plane is None else seg.floor.plane.as_tuple(), seg.floor.source
+            ),
         )
         kept = analyse or keep
         return Analysis(detection, tuple(masks) if kept else (), tuple(histograms) if kept else ())

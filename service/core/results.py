@@ -11,7 +11,7 @@ import numpy as np
 
 from . import _results
 
-__all__ = ["Detection", "Domain", "TargetMatch", "detection_to_dict", "detection_to_json"]
+__all__ = ["Detection", "Domain", "FloorUsed", "TargetMatch", "detection_to_dict", "detection_to_json"]
 
 _KERNEL_VERSION = 1
 if getattr(_results, "KERNEL_VERSION", None) != _KERNEL_VERSION:
@@ -20,6 +20,17 @@ if getattr(_results, "KERNEL_VERSION", None) != _KERNEL_VERSION:
         f"{getattr(_results, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
         "'pip install -e .' (or 'pip install .')"
     )
+
+
+class FloorUsed(NamedTuple):
+    """The floor a detection removed (§2.1): ``plane`` ``(a, b, c, d)`` in the camera frame,
+    metres, unit normal up (``d`` is the camera's height above it), or ``None``; ``source`` says
+    where it came from: ``"given"`` (with the frame, used as it is), ``"refined"`` (the given one,
+    fitted in the frame near itself), ``"fitted"`` (found in the frame, none given) or ``"none"``
+    (none given and none visible: nothing removed, heights along the camera's -y)."""
+
+    plane: tuple[float, float, float, float] | None
+    source: str
 
 
 class TargetMatch(NamedTuple):
@@ -59,7 +70,9 @@ class Domain:
 
 @dataclass(frozen=True, eq=False)
 class Detection:
-    """All gated domains of one frame, and the time each stage took (ms, with ``total_ms``)."""
+    """All gated domains of one frame, the floor removed (``floor``, ``None`` for a detection
+    made without the detector, e.g. in tests) and the time each stage took (ms, with
+    ``total_ms``)."""
 
     domains: tuple[Domain, ...]
     timings: dict[str, float]
@@ -67,6 +80,7 @@ class Detection:
     shape: tuple[int, int] = (0, 0)
     n_domains: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
+    floor: FloorUsed | None = None
 
     def __len__(self) -> int:
         return len(self.domains)
@@ -102,17 +116,25 @@ def _domain_fields(domain: Domain) -> dict[str, Any]:
 
 
 def detection_to_dict(detection: Detection) -> dict[str, Any]:
-    """The JSON form: ``{"frame_id", "domains": [...], "timings": {..., "total_ms"}}``.
+    """The JSON form: ``{"frame_id", "floor": {"plane", "source"}, "domains": [...], "timings":
+    {..., "total_ms"}}`` (``floor`` only when the detection has one, see :class:`FloorUsed`;
+    ``plane`` is ``[a, b, c, d]`` rounded to 6 decimals, or null).
 
     Each domain carries ``target``/``is_target``/``target_name`` (the best-matching target, or
     null) and ``targets``: ``{name: {"membership", "is_target"}}`` for every loaded target, ``{}``
     when the domain was not scored (no colour in the frame, not judged human, no target).
     """
-    return {
-        "frame_id": detection.frame_id,
-        "domains": [_domain_to_dict(d) for d in detection.domains],
-        "timings": {k: round(float(v), 4) for k, v in detection.timings.items()},
-    }
+    out: dict[str, Any] = {"frame_id": detection.frame_id}
+    if detection.floor is not None:
+        out["floor"] = _floor_dict(detection.floor)
+    out["domains"] = [_domain_to_dict(d) for d in detection.domains]
+    out["timings"] = {k: round(float(v), 4) for k, v in detection.timings.items()}
+    return out
+
+
+def _floor_dict(floor: FloorUsed) -> dict[str, Any]:
+    plane = None if floor.plane is None else [round(float(v), 6) for v in floor.plane]
+    return {"plane": plane, "source": floor.source}
 
 
 def _json(value: Any) -> str:
@@ -140,5 +162,8 @@ def detection_to_json(detection: Detection) -> bytes:
         for d in detection.domains
     )
     timings = _json({k: round(float(v), 4) for k, v in detection.timings.items()})
-    text = '{"frame_id":' + _json(detection.frame_id) + ',"domains":[' + domains + "]"
+    text = '{"frame_id":' + _json(detection.frame_id)
+    if detection.floor is not None:
+        text += ',"floor":' + _json(_floor_dict(detection.floor))
+    text += ',"domains":[' + domains + "]"
     return (text + ',"timings":' + timings + "}").encode("utf-8")
