@@ -27,9 +27,10 @@ else:
     COMPILE_ARGS = ["-O3", "-ffp-contract=off", "-fno-fast-math"]
 
 # The compiled kernels, each service/core/<name>.pyx with its .pyi stub: segmentation (§2.1),
-# outline (masks, dilation, border following), Fourier resampling, colour-table gather and the
-# contours' JSON text.
-KERNELS = ("_segment", "_outline", "_fourier", "_colour", "_results")
+# outline (masks, dilation, border following), Fourier resampling, colour-table gather, the
+# contours' JSON text, the floor fit's loops and the person candidates and checks (top
+# profiles, heads, solidity).
+KERNELS = ("_segment", "_outline", "_fourier", "_colour", "_results", "_floor", "_person")
 
 
 def _stop(problem: str, debian_packages: str, what: str = "Install one") -> NoReturn:

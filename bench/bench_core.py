@@ -1,6 +1,7 @@
 """Benchmark of the detection core (issue 2, item 8): prints figures, never asserts a time.
 
     /work/venv/bin/python bench/bench_core.py [--runs 30] [--no-data] [--no-pcl] [--cprofile] [--stages]
+                                              [--added-stages-only]
 
 Single thread (OpenMP/BLAS/OpenCV pinned to one thread before numpy is imported).  For every
 real 640x480 frame: the per-stage timings of ``Detector.detect`` (the shipped models in
@@ -12,7 +13,11 @@ on 100 samples (80 features, 50/50), and PCL's people detector on the same frame
 ``bench/pcl_people/pcl_people`` is built (``bench/pcl_people/build.sh``).
 
 Targets (issue 2): whole pipeline <= 5 ms per 640x480 frame, >= 6x faster than PCL's people
-detector on the same frame; training <= 1.5 ms for 100 samples.  Where a frame misses the
+detector on the same frame; training <= 1.5 ms for 100 samples.  The stages the default added
+to the paper's (the floor fit, the person candidates, the person checks) <= 1 ms together: the
+first section prints, per frame, the medians and minima of ``floor_ms``, ``candidates_ms`` and
+``gating_ms`` (the paper's size gate, ~0.02 ms, and the checks after it) and of their sum per
+call (``--added-stages-only`` prints that section alone, for before/after runs).  Where a frame misses the
 target, the per-stage profile says where the time goes (``--cprofile`` adds cProfile's top
 entries; ``--stages`` times the steps of the per-domain work one by one: the mask and upper-half
 pass, the resize, the dilation and border following, the resampling and the frame's FFT batch,
@@ -56,6 +61,8 @@ FIXTURES = REPO / "tests" / "fixtures"
 PCL_BINARY = REPO / "bench" / "pcl_people" / "pcl_people"
 PCL_SVM = REPO.parent / "shared" / "anchors" / "pcl" / "trainedLinearSVMForPeopleDetectionWithHOG.yaml"
 PIPELINE_TARGET_MS = 5.0
+ADDED_STAGES_TARGET_MS = 1.0
+ADDED_STAGES = ("floor_ms", "candidates_ms", "gating_ms")
 TRAINING_TARGET_MS = 1.5
 PCL_TARGET_RATIO = 6.0
 
@@ -231,6 +238,36 @@ def bench_pipeline(
         if profile:
             print_cprofile(lambda: detector.detect(frame), 10)
     return whole
+
+
+def bench_added_stages(detector: Detector, items: list[BenchFrame], runs: int, reference_ms: float) -> None:
+    """The stages of the default that the paper has not: the floor fit (``floor_ms``), the
+    person candidates (``candidates_ms``) and the person checks (inside ``gating_ms``, with the
+    paper's size gate), per frame, from the timings of ``runs`` ``detect`` calls; the sum is
+    taken per call, then its median and minimum."""
+    print(
+        f"\nadded stages (floor fit + person candidates + size gate and person checks), ms, "
+        f"median / min of {runs} detect() calls; target: sum <= {ADDED_STAGES_TARGET_MS:g} ms"
+    )
+    print(f"  {'frame':<40}" + "".join(f"{s:>15}" for s in (*ADDED_STAGES, "sum")) + f"{'x ref':>7}")
+    sums_by_frame = []
+    for item in items:
+        timings = []
+        for _ in range(3):
+            detector.detect(item.frame)
+        for _ in range(runs):
+            timings.append(detector.detect(item.frame).timings)
+        columns = [[t[s] for t in timings] for s in ADDED_STAGES]
+        columns.append([sum(t[s] for s in ADDED_STAGES) for t in timings])
+        figures = [Figures.of(c) for c in columns]
+        sums_by_frame.append(figures[-1].median)
+        status = "meets" if figures[-1].median <= ADDED_STAGES_TARGET_MS else "MISSES"
+        cells = "".join(f"{f.median:>8.3f} /{f.minimum:>5.3f}" for f in figures)
+        print(f"  {item.name:<40}{cells}{figures[-1].median / reference_ms:>7.2f}  {status}")
+    print(
+        f"  sum over frames: median of the per-frame medians {np.median(sums_by_frame):.3f} ms, "
+        f"largest {max(sums_by_frame):.3f} ms"
+    )
 
 
 def print_cprofile(call: Callable[[], object], top: int) -> None:
@@ -440,6 +477,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--stages", action="store_true", help="time the steps of the per-domain work one by one"
     )
+    parser.add_argument(
+        "--added-stages-only",
+        action="store_true",
+        help="only the floor fit, person candidates and checks section",
+    )
     args = parser.parse_args(argv)
     runs = max(args.runs, 20)
 
@@ -454,6 +496,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     detector = load_detector()
     items = bench_frames(not args.no_data)
+    bench_added_stages(detector, items, runs, reference.median)
+    if args.added_stages_only:
+        return 0
     ours: dict[str, Figures] = {}
     for item in items:
         ours[item.name] = bench_pipeline(detector, item, runs, reference.median, profile=args.cprofile)

@@ -27,14 +27,15 @@ import itertools
 
 import numpy as np
 
+from . import _person
 from .backproject import ray_factors
 from .config import DetectorConfig
 from .floor import floor_axes
 from .frame import FloorPlane, Intrinsics
-from .heads import HeadRule, TopProfile, across_axis, head_columns, top_profile
+from .heads import HeadRule, across_axis
 from .labelling import DomainStats, Labelling
 
-__all__ = ["head_rule", "person_candidates", "rejoin_heads", "split_people"]
+__all__ = ["head_rule", "head_rule_args", "person_candidates", "rejoin_heads", "split_people"]
 
 
 def person_candidates(
@@ -66,7 +67,9 @@ def rejoin_heads(labelling: Labelling, depth: np.ndarray, config: DetectorConfig
     whose depth differs by less than ``rejoin_step_mm`` is a contact; the domain with
     most contacts is the torso when it holds at least ``rejoin_min_contact`` of the head's
     columns, has more pixels than the head and reaches no higher (its top is not above the
-    head's top).
+    head's top).  The contacts of each head are found by the compiled
+    ``_person.head_contacts`` (the numpy version it replaced, ~0.15 ms per head in 25 numpy
+    calls, is its reference in ``tests/person_reference.py``).
     """
     stats = labelling.stats
     heads = _head_sized(stats, config)
@@ -74,86 +77,101 @@ def rejoin_heads(labelling: Labelling, depth: np.ndarray, config: DetectorConfig
         return labelling
     labels = labelling.labels
     rows = labels.shape[0]
+    depth = np.ascontiguousarray(depth)
     merged_into: dict[int, int] = {}
+    owned = False  # whether stats holds this function's copies (merged in place)
     for head in heads.tolist():
-        x0, y0, x1, y1 = (int(v) for v in stats.box[head])
+        x0, y0, x1, y1 = stats.box[head].tolist()
         if y1 + 1 >= rows:
             continue
-        inside = labels[y0 : y1 + 1, x0 : x1 + 1] == head
-        columns = np.flatnonzero(inside.any(axis=0))
-        lowest = y0 + (inside.shape[0] - 1 - np.argmax(inside[::-1, columns], axis=0))
-        below = lowest[None, :] + np.arange(1, config.rejoin_gap_px + 1)[:, None]
-        in_image = below < rows
-        below = np.minimum(below, rows - 1)
-        cols = (x0 + columns)[None, :].repeat(len(below), axis=0)
-        found = np.where(in_image, labels[below, cols], -1)
-        # the first pixel below each column, within rejoin_gap_px rows, of another domain at
-        # about the head's depth (background seen between chin and chest is skipped)
-        own = depth[lowest, x0 + columns].astype(np.int32)[None, :]
-        step = np.abs(depth[below, cols].astype(np.int32) - own)
-        hit = (found >= 0) & (found != head) & (step < config.rejoin_step_mm)
-        first = np.argmax(hit, axis=0)
-        has = hit[first, np.arange(len(columns))]
-        if not has.any():
+        columns, torso, contacts = _person.head_contacts(
+            labels, depth, head, x0, y0, x1, y1, config.rejoin_gap_px, float(config.rejoin_step_mm)
+        )
+        if torso < 0:
             continue
-        contact = found[first, np.arange(len(columns))][has]
-        values, counts = np.unique(contact, return_counts=True)
-        torso = int(values[np.argmax(counts)])
         torso = merged_into.get(torso, torso)
         if (
-            counts.max() >= config.rejoin_min_contact * len(columns)
+            contacts >= config.rejoin_min_contact * columns
             and stats.pixel_count[torso] > stats.pixel_count[head]
             and stats.height_max[torso] <= stats.height_max[head]
         ):
-            labels[y0 : y1 + 1, x0 : x1 + 1][inside] = torso
-            stats = _merge_stats(stats, head, torso)
+            _person.relabel(labels, head, torso, x0, y0, x1, y1)
+            stats = _merge_stats(stats, head, torso, in_place=owned)
+            owned = True
             merged_into[head] = torso
     if not merged_into:
         return labelling
-    return dataclasses.replace(labelling, labels=labels, stats=stats)
+    # (dataclasses.replace costs ~10 us in the pipeline; the same object)
+    return Labelling(labelling.labels, labelling.height, labelling.n_readings, labelling.reading_box, stats)
 
 
 def _head_sized(stats: DomainStats, config: DetectorConfig) -> np.ndarray:
-    """Labels of the domains that could be a detached head (see :func:`rejoin_heads`)."""
+    """Labels of the domains that could be a detached head (see :func:`rejoin_heads`): at
+    least ``rejoin_min_pixels`` pixels, height and width (``(max - min) / 1000.0``) in the
+    ranges, ``2 * pixels >= box area``.  One compiled pass over the statistics
+    (``_person.head_sized``): the numpy expressions took ~15 us on office1's 4028 domains, ~3
+    times that in the pipeline, where the labelling has just evicted the interpreter's caches."""
     (h_low, h_high), (w_low, w_high) = config.rejoin_head_height_m, config.rejoin_head_width_m
-    height, width = stats.height_m, stats.width_m
-    box_area = (stats.box[:, 2] - stats.box[:, 0] + 1) * (stats.box[:, 3] - stats.box[:, 1] + 1)
-    return np.flatnonzero(
-        (stats.pixel_count >= config.rejoin_min_pixels)
-        & (height >= h_low)
-        & (height <= h_high)
-        & (width >= w_low)
-        & (width <= w_high)
-        & (2 * stats.pixel_count >= box_area)
+    return _person.head_sized(
+        *_stats_arrays(stats),
+        int(config.rejoin_min_pixels),
+        float(h_low),
+        float(h_high),
+        float(w_low),
+        float(w_high),
     )
 
 
-def _merge_stats(stats: DomainStats, source: int, target: int) -> DomainStats:
-    """``stats`` with domain ``source`` folded into ``target`` (``source`` left empty)."""
-    count, box = stats.pixel_count.copy(), stats.box.copy()
-    low_h, high_h = stats.height_min.copy(), stats.height_max.copy()
-    low_w, high_w = stats.width_min.copy(), stats.width_max.copy()
-    sums = stats.point_sum.copy()
-    count[target] += count[source]
-    box[target, :2] = np.minimum(box[target, :2], box[source, :2])
-    box[target, 2:] = np.maximum(box[target, 2:], box[source, 2:])
-    low_h[target] = min(low_h[target], low_h[source])
-    high_h[target] = max(high_h[target], high_h[source])
-    low_w[target] = min(low_w[target], low_w[source])
-    high_w[target] = max(high_w[target], high_w[source])
-    sums[target] += sums[source]
-    count[source] = 0
-    sums[source] = 0.0
-    return DomainStats(
-        domain=stats.domain,
-        pixel_count=count,
-        box=box,
-        height_min=low_h,
-        height_max=high_h,
-        width_min=low_w,
-        width_max=high_w,
-        point_sum=sums,
+def _stats_arrays(
+    stats: DomainStats,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``pixel_count``, ``box``, ``height_min``, ``height_max``, ``width_min``, ``width_max``
+    as the kernels take them: int64 and float64 (the labelling's dtypes: no copy; the
+    kernels read strided arrays, such as the extents' columns of one ``(n, 4)`` array)."""
+    return (
+        _as(stats.pixel_count, np.int64),
+        _as(stats.box, np.int64),
+        _as(stats.height_min, np.float64),
+        _as(stats.height_max, np.float64),
+        _as(stats.width_min, np.float64),
+        _as(stats.width_max, np.float64),
     )
+
+
+def _as(array: np.ndarray, dtype: type) -> np.ndarray:
+    return array if array.dtype == dtype else array.astype(dtype)
+
+
+def _merge_stats(stats: DomainStats, source: int, target: int, *, in_place: bool = False) -> DomainStats:
+    """``stats`` with domain ``source`` folded into ``target`` (``source`` left empty): new
+    arrays, or ``stats``' own changed when ``in_place`` (for the second and later merges of
+    one call, whose arrays the first merge copied).  The fold is the compiled
+    ``_person.merge_into`` (counts and sums added; box and extents the smaller minimum and the
+    larger maximum, as ``min``/``max`` of the two): ~25 us of numpy scalar operations per merge
+    in the pipeline before."""
+    if not in_place:
+        stats = DomainStats(
+            domain=stats.domain,
+            pixel_count=np.array(stats.pixel_count, dtype=np.int64),
+            box=np.array(stats.box, dtype=np.int64),
+            height_min=np.array(stats.height_min, dtype=np.float64),
+            height_max=np.array(stats.height_max, dtype=np.float64),
+            width_min=np.array(stats.width_min, dtype=np.float64),
+            width_max=np.array(stats.width_max, dtype=np.float64),
+            point_sum=np.array(stats.point_sum, dtype=np.float64),
+        )
+    _person.merge_into(
+        stats.pixel_count,
+        stats.box,
+        stats.height_min,
+        stats.height_max,
+        stats.width_min,
+        stats.width_max,
+        stats.point_sum,
+        source,
+        target,
+    )
+    return stats
 
 
 # --------------------------------------------------------------------------------------------
@@ -174,35 +192,48 @@ def split_people(
     ``split_min_person_area_m2`` (pixels times their footprint at the domain's mean depth),
     ``shoulder_drop_m`` to ``max_height_m`` tall and ``split_min_width_m`` (at least two
     shoulder widths) to ``split_max_width_m`` wide.  See the module docstring for the rule and
-    :func:`service.core.heads.head_columns` for what counts as a head.
+    :func:`service.core.heads.head_columns` for what counts as a head.  The top profiles, the
+    heads and the cuts of all candidates come from one call of the compiled
+    ``_person.split_cuts`` (the numpy version, ~0.4 ms per candidate, mostly call overhead, is
+    its reference in ``tests/person_reference.py``).
     """
     stats = labelling.stats
-    width = stats.width_m
-    height = stats.height_m
-    # the area the domain covers, seen from the camera: pixels times the pixel's footprint at the
-    # domain's mean depth (m^2); one person's head and shoulders cover at least ~0.25 m^2
-    count = np.maximum(stats.pixel_count, 1)
-    mean_z_m = stats.point_sum[:, 2] / count / 1000.0
-    area_m2 = stats.pixel_count * (mean_z_m / intrinsics.fx) * (mean_z_m / intrinsics.fy)
-    candidates = np.flatnonzero(
-        (stats.pixel_count >= config.min_pixels)
-        & (area_m2 >= 2 * config.split_min_person_area_m2)
-        & (height >= config.shoulder_drop_m)
-        & (height <= config.max_height_m)
-        & (width >= max(config.split_min_width_m, 2 * config.shoulder_width_m))
-        & (width <= config.split_max_width_m)
+    # area: pixels times the pixel's footprint at the domain's mean depth (m^2); one person's
+    # head and shoulders cover at least ~0.25 m^2.  One compiled pass over the statistics.
+    candidates = _person.split_candidates(
+        *_stats_arrays(stats),
+        _as(stats.point_sum, np.float64),
+        float(intrinsics.fx),
+        float(intrinsics.fy),
+        int(config.min_pixels),
+        2 * config.split_min_person_area_m2,
+        float(config.shoulder_drop_m),
+        float(config.max_height_m),
+        max(config.split_min_width_m, 2 * config.shoulder_width_m),
+        float(config.split_max_width_m),
     )
     if len(candidates) == 0:
         return labelling
     labels = labelling.labels
     ku, kv = ray_factors(depth.shape, intrinsics)
-    axis = across_axis(floor)
+    all_cuts = _person.split_cuts(
+        labels,
+        labelling.height,
+        np.ascontiguousarray(depth),
+        ku.reshape(-1),
+        kv.reshape(-1),
+        across_axis(floor),
+        candidates,
+        _as(stats.box, np.int64),
+        head_rule_args(config),
+        config.split_max_people,
+        float(config.split_valley_drop_m),
+    )
     parts: list[tuple[int, list[np.ndarray]]] = []
-    for domain in candidates.tolist():
-        x0, y0, x1, y1 = (int(v) for v in stats.box[domain])
-        inside = labels[y0 : y1 + 1, x0 : x1 + 1] == domain
-        cuts = _cut_columns(top_profile(inside, labelling.height, depth, x0, y0, ku, kv, axis), config)
+    for domain, cuts in zip(candidates.tolist(), all_cuts, strict=True):
         if cuts:
+            x0, y0, x1, y1 = stats.box[domain].tolist()
+            inside = labels[y0 : y1 + 1, x0 : x1 + 1] == domain
             edges = [0, *cuts, inside.shape[1]]
             masks = []
             for left, right in itertools.pairwise(edges):
@@ -216,25 +247,19 @@ def split_people(
     return _relabel_parts(labelling, depth, intrinsics, floor, parts)
 
 
-def _cut_columns(profile: TopProfile, config: DetectorConfig) -> list[int]:
-    """Box columns at which to cut a domain with top profile ``profile`` into people: between
-    two neighbouring heads whose profile dips ``split_valley_drop_m`` below the lower of them,
-    the column halfway between the heads along the across axis (where two shoulders touch
-    when the people are of a width; the lowest column is inside the shorter one's shoulder)."""
-    heads = head_columns(profile, head_rule(config), max_heads=config.split_max_people)
-    top, across = profile.top, profile.across
-    cuts = []
-    for left, right in itertools.pairwise(heads):
-        if right - left < 2:
-            continue
-        between = np.arange(left + 1, right)
-        if top[between].min() > min(top[left], top[right]) - 1000.0 * config.split_valley_drop_m:
-            continue
-        halfway = 0.5 * (across[left] + across[right])
-        known = between[np.isfinite(across[between])]
-        if len(known):
-            cuts.append(int(known[np.argmin(np.abs(across[known] - halfway))]))
-    return cuts
+def head_rule_args(config: DetectorConfig) -> tuple[float, float, float, float, float, float, float]:
+    """``head_rule(config).kernel_args()`` without the dataclass (~1 us instead of ~9 in the
+    pipeline)."""
+    low, high = config.head_width_m
+    return (
+        float(config.head_depth_m),
+        float(low),
+        float(high),
+        float(config.shoulder_drop_m),
+        float(config.shoulder_width_m),
+        float(config.head_min_gap_m),
+        float(config.head_peak_m),
+    )
 
 
 def head_rule(config: DetectorConfig) -> HeadRule:

@@ -30,6 +30,7 @@ import numpy as np
 
 from . import _outline
 from .config import ContourKind
+from .kernels import require_kernel
 
 __all__ = [
     "ContourError",
@@ -42,12 +43,7 @@ __all__ = [
 ]
 
 _KERNEL_VERSION = 1
-if getattr(_outline, "KERNEL_VERSION", None) != _KERNEL_VERSION:
-    raise ImportError(
-        f"service/core/_outline is built from another version of _outline.pyx (kernel version "
-        f"{getattr(_outline, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
-        "'pip install -e .' (or 'pip install .')"
-    )
+require_kernel(_outline, _KERNEL_VERSION)
 
 
 class ContourError(ValueError):

@@ -126,7 +126,9 @@ from typing import Literal
 
 import numpy as np
 
+from . import _floor
 from .frame import FloorPlane, FrameError, Intrinsics
+from .kernels import require_kernel
 
 __all__ = [
     "FloorFit",
@@ -138,6 +140,9 @@ __all__ = [
 ]
 
 FloorSource = Literal["given", "fitted", "refined", "none"]
+
+_KERNEL_VERSION = 1
+require_kernel(_floor, _KERNEL_VERSION)
 
 
 @dataclass(frozen=True)
@@ -305,12 +310,18 @@ def plane_angle_deg(first: FloorPlane, second: FloorPlane) -> float:
 @dataclass(frozen=True, eq=False)
 class _Grid:
     """The sampled pixels, row-major over a ``shape`` grid of ``n`` points: ``xyz`` float32
-    ``(3, n)``, camera coordinates in metres; ``valid`` and ``below_centre`` bool ``(n,)``."""
+    ``(3, n)``, camera coordinates in metres; ``valid`` and ``below_centre`` bool ``(n,)``;
+    ``n_valid`` the number of valid points; ``valid_xyz`` their coordinates and ``down`` the
+    voters without a prior (the valid points below the optical centre, see the module
+    docstring)."""
 
     xyz: np.ndarray
     valid: np.ndarray
     below_centre: np.ndarray
     shape: tuple[int, int]
+    n_valid: int
+    valid_xyz: np.ndarray
+    down: _Voters
 
 
 def _stride(shape: tuple[int, int], max_samples: int) -> int:
@@ -339,13 +350,18 @@ def _sample(depth: np.ndarray, intrinsics: Intrinsics, settings: FloorFitSetting
     stride = _stride(size, settings.max_samples)
     kx, ky, below = _grid_rays(size, intrinsics, stride)
     raw = depth[stride // 2 :: stride, stride // 2 :: stride]
-    xyz = np.empty((3, *raw.shape), dtype=np.float32)
-    x, y, z = xyz
-    np.multiply(raw, np.float32(0.001), out=z, casting="unsafe")
-    np.multiply(kx, z, out=x)
-    np.multiply(ky, z, out=y)
-    valid = (raw > 0) & (raw <= settings.max_depth_mm)
-    return _Grid(xyz.reshape(3, -1), valid.ravel(), below, (int(raw.shape[0]), int(raw.shape[1])))
+    # one compiled pass for numpy's z = raw * float32(0.001), x = kx z, y = ky z,
+    # valid = (raw > 0) & (raw <= max_depth_mm), down = valid & below_centre and the points
+    # of both (xyz.compress(valid, axis=1), xyz.compress(down, axis=1))
+    xyz = np.empty((3, raw.shape[0] * raw.shape[1]), dtype=np.float32)
+    valid = np.empty(xyz.shape[1], dtype=bool)
+    down = np.empty(xyz.shape[1], dtype=bool)
+    n_valid, valid_xyz, down_xyz = _floor.sample(
+        raw, kx.reshape(-1), ky.reshape(-1), settings.max_depth_mm, below.view(np.uint8), xyz,
+        valid.view(np.uint8), down.view(np.uint8),
+    )  # fmt: skip
+    shape = (int(raw.shape[0]), int(raw.shape[1]))
+    return _Grid(xyz, valid, below, shape, n_valid, valid_xyz, _Voters(down, down_xyz))
 
 
 @dataclass(frozen=True, eq=False)
@@ -358,7 +374,7 @@ class _Voters:
 
     @classmethod
     def of(cls, grid: _Grid, mask: np.ndarray) -> _Voters:
-        return cls(mask, grid.xyz.compress(mask, axis=1))
+        return cls(mask, _floor.compress(grid.xyz, mask.view(np.uint8)))
 
 
 class _Draws:
@@ -371,17 +387,17 @@ class _Draws:
 
     def __init__(self, seed: int) -> None:
         self._table = _draw_table(seed, self._SIZE)
-        self._cursor = 0
+        self.cursor = 0
 
     def take(self, rows: int, cols: int) -> np.ndarray:
         """The next ``rows * cols`` numbers as a ``(rows, cols)`` array (wrapping round)."""
         size = rows * cols
         if size > self._SIZE:
             raise ValueError(f"at most {self._SIZE} random numbers at once, asked for {size}")
-        if self._cursor + size > self._SIZE:
-            self._cursor = 0
-        block = self._table[self._cursor : self._cursor + size].reshape(rows, cols)
-        self._cursor += size
+        if self.cursor + size > self._SIZE:
+            self.cursor = 0
+        block = self._table[self.cursor : self.cursor + size].reshape(rows, cols)
+        self.cursor += size
         return block
 
 
@@ -422,6 +438,37 @@ class _Bounds:
         if self.prior is not None:
             ok &= self.prior @ normals >= self.min_cos
         return ok
+
+    def admitted(self, normals: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The admitted hypotheses: ``normals.compress(ok, axis=1), d.compress(ok)`` with ``ok
+        = admit(normals, d)`` for float32 ``normals`` ``(3, k)`` and ``d`` ``(k,)``, in one
+        compiled pass (the prior's cosines stay numpy's ``@``)."""
+        prior_cos = None if self.prior is None else self.prior @ normals
+        return _floor.admit(
+            normals,
+            d,
+            self.min_d,
+            self.max_d,
+            0.0 if self.max_abs_c is None else self.max_abs_c,
+            self.max_abs_c is not None,
+            0.0 if self.tan_roll is None else self.tan_roll,
+            self.tan_roll is not None,
+            prior_cos,
+            self.min_cos,
+        )
+
+    def admits(self, normal: tuple[float, float, float], d: float) -> bool:
+        """``admit`` of one plane given in float64 (the refined plane), in Python floats
+        without a prior (the same float64 comparisons as numpy's)."""
+        if self.prior is not None:
+            return bool(self.admit(np.array(normal)[:, None], np.array([d]))[0])
+        a, _, c = normal
+        ok = d >= self.min_d and d <= self.max_d
+        if self.max_abs_c is not None:
+            ok = ok and abs(c) <= self.max_abs_c
+        if self.tan_roll is not None:
+            ok = ok and abs(a) <= self.tan_roll * -normal[1]
+        return bool(ok)
 
 
 def _cone_sin2(angle: float, margin_deg: float) -> float:
@@ -473,16 +520,27 @@ def _seeds(grid: _Grid, voters: np.ndarray, bounds: _Bounds) -> np.ndarray:
     vertical: on office1 a third of the voters are seeds, and the floor's share among them
     is 26 % instead of 10 % among the voters."""
     rows, cols = grid.shape
-    seeds = np.zeros_like(voters)
-    used = np.flatnonzero(voters[: (rows - 1) * cols].reshape(rows - 1, cols).any(axis=1))
-    if len(used) == 0:
-        return seeds
-    first, last = int(used[0]) * cols, (int(used[-1]) + 1) * cols
-    here = grid.xyz[:, first:last]
-    step = grid.xyz[:, first + cols : last + cols] - here
-    along = bounds.cone_axis @ step
-    level = along * along <= np.float32(bounds.cone_sin2) * (step * step).sum(axis=0)
-    seeds[first:last] = level & voters[first:last] & grid.valid[first + cols : last + cols]
+    # the rows holding voters, but the last: grid indices first .. last (found by the kernel
+    # for the cone axis (0, -1, 0), whose product with a step is -dy exactly)
+    first, last, along = -1, -1, None
+    if bounds.cone_axis.tolist() != [0.0, -1.0, 0.0]:
+        first, last = _floor.seed_span(voters.view(np.uint8), rows, cols)
+        if first < last:
+            step = grid.xyz[:, first + cols : last + cols] - grid.xyz[:, first:last]
+            along = bounds.cone_axis @ step
+    # level = along^2 <= float32(sin^2) (step * step).sum(axis=0), and a voter above a valid point
+    seeds = np.empty_like(voters)
+    _floor.seeds(
+        grid.xyz,
+        grid.valid.view(np.uint8),
+        voters.view(np.uint8),
+        cols,
+        first,
+        last,
+        np.float32(bounds.cone_sin2),
+        along,
+        seeds.view(np.uint8),
+    )
     return seeds
 
 
@@ -496,28 +554,17 @@ def _hypotheses(
     past a row's end wraps to the next row).  The rest are drawn anywhere among the seeds.
     Triples with a point off the seeds or of less than 1 cm^2 (|u x v| is twice the
     triangle's area) get NaN, which no bound admits."""
-    index = seeds.nonzero()[0]
-    if len(index) < 3:
-        return np.zeros((3, 0), np.float32), np.zeros(0, np.float32)
-    local = count // 2
+    cursor = draws.cursor
     uniform = draws.take(5, count)  # three picks, then the two steps of the local triples
-    picks = index.take((uniform[:3] * len(index)).astype(np.intp))
-    half = uniform[3:, :local] - 0.5
-    steps = (2 + (np.abs(half) * (2 * radius - 2)).astype(np.intp)) * np.where(half < 0, -1, 1)
-    picks[1, :local] = picks[0, :local] + steps[0]
-    picks[2, :local] = picks[0, :local] + steps[1] * grid.shape[1]
-    triple = grid.xyz.take(picks, axis=1, mode="clip")  # (3 coordinates, 3 points, count)
-    u = triple[:, 1] - triple[:, 0]
-    v = triple[:, 2] - triple[:, 0]
-    normals = np.empty_like(u)
-    np.subtract(u[1] * v[2], u[2] * v[1], out=normals[0])
-    np.subtract(u[2] * v[0], u[0] * v[2], out=normals[1])
-    np.subtract(u[0] * v[1], u[1] * v[0], out=normals[2])
-    length = np.sqrt((normals * normals).sum(axis=0))
-    sound = (length > 2e-4) & seeds.take(picks[1], mode="clip") & seeds.take(picks[2], mode="clip")
-    with np.errstate(divide="ignore", invalid="ignore"):
-        normals *= np.where(sound, -np.sign(normals[1]) / length, np.nan)
-    return normals, -(normals * triple[:, 0]).sum(axis=0)
+    normals = np.empty((3, count), dtype=np.float32)
+    d = np.empty(count, dtype=np.float32)
+    # one compiled pass for numpy's picks, clipped takes, cross products, lengths and offsets
+    if not _floor.hypotheses(
+        grid.xyz, seeds.view(np.uint8), uniform, count, radius, grid.shape[1], normals, d
+    ):
+        draws.cursor = cursor  # fewer than 3 seeds: nothing drawn
+        return np.zeros((3, 0), np.float32), np.zeros(0, np.float32)
+    return normals, d
 
 
 # --------------------------------------------------------------------------------------------
@@ -585,28 +632,33 @@ def _least_squares(
     boxes, feet and chair legs on a floor strip stop tilting it (the fitted height of
     capture0001, whose floor is a strip along the bottom, spread over 0.77-1.05 m across 12
     seeds with a fixed band, over 0.80-0.94 m with this one).
-    Returns ``(normal, d, signed distances of all points)``."""
-    near, distance = xyz, np.array(normal, dtype=np.float32) @ xyz + np.float32(d)
+    Returns ``(normal, d, signed distances of all points less d)`` (``normal @ xyz``: the
+    caller adds ``float32(d)``)."""
+    near, distance, offset = xyz, np.array(normal, dtype=np.float32) @ xyz, np.float32(d)
     band = tolerance
+    inside = np.empty(xyz.shape[1], dtype=np.uint8)
     for iteration in range(iterations):
-        inside = np.abs(distance) < band
-        inliers = near.compress(inside, axis=1).astype(np.float64)
+        # compiled: distance += offset; inside = |distance| < band; the inliers
+        # near.compress(inside, axis=1).astype(np.float64), centred on inliers.sum(axis=1) / count
+        inliers, centre = _floor.centred_inliers(near, distance, offset, band, inside[: len(distance)])
         count = inliers.shape[1]
-        if count < 3:
+        if count < 3 or centre is None:
             break
-        centre = inliers.sum(axis=1) / count
-        inliers -= centre[:, None]
         normal = _smallest_eigenvector(inliers @ inliers.T, normal)
         d = -(normal[0] * centre[0] + normal[1] * centre[1] + normal[2] * centre[2])
         if iteration + 1 < iterations:
-            distance = np.array(normal, dtype=np.float32) @ near + np.float32(d)
-            residual = np.abs(distance.compress(inside))
-            residual.partition(count // 2)
-            band = min(tolerance, max(_MIN_BAND, 3.0 * 1.4826 * float(residual[count // 2])))
-            if iteration == 0:
-                close = np.abs(distance) < 3 * tolerance
-                near, distance = near.compress(close, axis=1), distance.compress(close)
-    return normal, float(d), np.array(normal, dtype=np.float32) @ xyz + np.float32(d)
+            distance, offset = np.array(normal, dtype=np.float32) @ near, np.float32(0.0)
+            # compiled: distance += float32(d); np.abs(distance.compress(inside)) partitioned
+            # at count // 2 (adding 0 later changes no |distance|); after the first pass also
+            # close = |distance| < 3 tolerance and near, distance compressed to it
+            middle, close_near, close_distance = _floor.band_middle(
+                near, distance, np.float32(d), inside[: len(distance)], count // 2,
+                3 * tolerance if iteration == 0 else 0.0,
+            )  # fmt: skip
+            band = min(tolerance, max(_MIN_BAND, 3.0 * 1.4826 * middle))
+            if close_near is not None and close_distance is not None:
+                near, distance = close_near, close_distance
+    return normal, float(d), np.array(normal, dtype=np.float32) @ xyz
 
 
 def _covered_area(xyz: np.ndarray, normal: tuple[float, float, float], cell: float) -> float:
@@ -619,12 +671,9 @@ def _covered_area(xyz: np.ndarray, normal: tuple[float, float, float], cell: flo
     norm = math.sqrt((1.0 - a * a) ** 2 + (a * b) ** 2 + (a * c) ** 2) or 1.0
     across = ((1.0 - a * a) / norm, -a * b / norm, -a * c / norm)
     along = (b * across[2] - c * across[1], c * across[0] - a * across[2], a * across[1] - b * across[0])
-    cells = np.floor(np.array([across, along], dtype=np.float32) / np.float32(cell) @ xyz).astype(np.intp)
-    cells -= cells.min(axis=1)[:, None]
-    width = int(cells[1].max()) + 1
-    occupied = np.zeros((int(cells[0].max()) + 1) * width, dtype=bool)
-    occupied[cells[0] * width + cells[1]] = True
-    return float(np.count_nonzero(occupied)) * cell * cell
+    scaled = np.array([across, along], dtype=np.float32) / np.float32(cell) @ xyz
+    # the distinct floor(scaled) pairs, counted in one compiled pass
+    return float(_floor.occupied_cells(scaled)) * cell * cell
 
 
 def _search(
@@ -641,27 +690,26 @@ def _search(
     refined by least squares on all valid points (``valid_xyz``) and measured on them; None
     when no hypothesis, or the refined plane, is admissible."""
     normals, d = _hypotheses(grid, seeds, count, settings.local_radius, draws)
-    admitted = bounds.admit(normals, d)
-    if not admitted.any():
+    normals, d = bounds.admitted(normals, d)
+    if len(d) == 0:
         return None
-    normals, d = normals.compress(admitted, axis=1), d.compress(admitted)
     tolerance = np.float32(settings.inlier_mm / 1000.0)
     below = np.float32(settings.below_mm / 1000.0)
     points = voters.xyz
     # Preemptive scoring (Nister 2003): every hypothesis is scored on a few random voters, the
     # best few again on all of them.
     if len(d) > settings.rescored:
-        picks = (draws.take(1, settings.preemptive_points)[0] * points.shape[1]).astype(np.intp)
-        probe = points.take(picks, axis=1)
-        order = _score(normals.T @ probe + d[:, None], tolerance, below).argsort(kind="stable")
-        top = order[::-1][: settings.rescored]
-        normals, d = normals.take(top, axis=1), d.take(top)
-    best = int(_score(normals.T @ points + d[:, None], tolerance, below).argmax())
+        # points.take((draws * points.shape[1]).astype(np.intp), axis=1), compiled
+        probe = _floor.probe(points, draws.take(1, settings.preemptive_points)[0])
+        # _score(normals.T @ probe + d[:, None]).argsort(kind="stable")[::-1][:rescored], compiled
+        normals, d = _floor.top_rows(normals.T @ probe, d, normals, tolerance, below, settings.rescored)
+    # int(_score(normals.T @ points + d[:, None]).argmax()), compiled
+    best = _floor.best_row(normals.T @ points, d, tolerance, below)
     start = (float(normals[0, best]), float(normals[1, best]), float(normals[2, best]))
     normal, offset, distance = _least_squares(
         valid_xyz, start, float(d[best]), float(tolerance), settings.refine_iterations
     )
-    if not bounds.admit(np.array(normal)[:, None], np.array([offset]))[0]:
+    if not bounds.admits(normal, offset):
         return None
     return _measure(valid_xyz, normal, offset, distance, settings)
 
@@ -673,10 +721,15 @@ def _measure(
     distance: np.ndarray,
     settings: FloorFitSettings,
 ) -> _Candidate | None:
-    """The support of a plane among the points ``xyz`` (``distance``: their signed distances)."""
+    """The support of a plane among the points ``xyz`` (``distance``: their signed distances
+    less ``d``, ``normal @ xyz`` in float32; modified in place)."""
     tolerance = np.float32(settings.inlier_mm / 1000.0)
-    inside = np.abs(distance) < tolerance
-    on_plane = distance.compress(inside)
+    # distance += float32(d); inside = |distance| < tolerance; the inliers' distances and
+    # points, the points just above (|distance - 2 tolerance| < tolerance) and those under
+    # (distance < float32(-below)), in one compiled pass
+    on_plane, points, above, under = _floor.measure(
+        xyz, distance, np.float32(d), tolerance, np.float32(settings.below_mm / 1000.0)
+    )
     inliers = len(on_plane)
     if inliers < 3:
         return None
@@ -685,9 +738,9 @@ def _measure(
         d,
         inliers,
         math.sqrt(float(on_plane @ on_plane) / inliers) * 1000.0,
-        _covered_area(xyz.compress(inside, axis=1), normal, settings.area_cell_m),
-        int(np.count_nonzero(np.abs(distance - 2 * tolerance) < tolerance)),
-        int(np.count_nonzero(distance < np.float32(-settings.below_mm / 1000.0))),
+        _covered_area(points, normal, settings.area_cell_m),
+        above,
+        under,
     )
 
 
@@ -727,9 +780,14 @@ def _lowest(
     for _ in range(settings.max_lower_searches):
         if current.under < min_inliers:
             break
-        height = np.array(current.normal, dtype=np.float32) @ grid.xyz + np.float32(current.d)
-        under = (height < below) & grid.valid
-        voters = _Voters.of(grid, under)
+        height = np.array(current.normal, dtype=np.float32) @ grid.xyz
+        under = np.empty(len(height), dtype=bool)
+        # compiled: height += float32(d); under = (height < below) & valid; their points
+        voters = _Voters(
+            under,
+            _floor.under_voters(height, np.float32(current.d), below, grid.valid.view(np.uint8), grid.xyz,
+                                under.view(np.uint8)),
+        )  # fmt: skip
         lower = _search(
             grid, voters, _seeds(grid, under, bounds), valid_xyz, bounds, settings.hypotheses, settings, draws
         )
@@ -842,7 +900,7 @@ def fit_floor(
     """
     _check_inputs(depth, intrinsics, prior, given, settings)
     grid = _sample(depth, intrinsics, settings)
-    if not grid.valid.any():
+    if grid.n_valid == 0:
         if not np.any((depth > 0) & (depth <= settings.max_depth_mm)):
             raise FrameError(
                 f"depth has no reading between 1 and {settings.max_depth_mm} mm (all zero or out of "
@@ -859,7 +917,7 @@ def fit_floor(
     draws = _Draws(rng_seed)
     min_inliers = max(3, math.ceil(settings.min_support * grid.valid.size))
     absolute = _absolute_bounds(settings)
-    valid_xyz = grid.xyz.compress(grid.valid, axis=1)
+    valid_xyz = grid.valid_xyz
     near_failure: str | None = None
 
     if prior is not None:
@@ -894,7 +952,7 @@ def fit_floor(
             count, rms = _support(valid_xyz, prior, settings.inlier_mm)
             return FloorFit(prior, "given", count, rms, f"kept the given floor: near it {failure}")
 
-    voters = _Voters.of(grid, grid.valid & grid.below_centre)
+    voters = grid.down  # the valid points below the optical centre
     seeds = _seeds(grid, voters.mask, absolute)
     best = _search(grid, voters, seeds, valid_xyz, absolute, settings.hypotheses, settings, draws)
     if best is not None:

@@ -20,16 +20,12 @@ from functools import lru_cache
 import numpy as np
 
 from . import _fourier
+from .kernels import require_kernel
 
 __all__ = ["descriptors_of_samples", "p_type_descriptors", "resample_curve"]
 
 _KERNEL_VERSION = 1
-if getattr(_fourier, "KERNEL_VERSION", None) != _KERNEL_VERSION:
-    raise ImportError(
-        f"service/core/_fourier is built from another version of _fourier.pyx (kernel version "
-        f"{getattr(_fourier, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
-        "'pip install -e .' (or 'pip install .')"
-    )
+require_kernel(_fourier, _KERNEL_VERSION)
 
 # Speed (issue 2): with n = 256 the descriptors of a closed outline of ~250 pixels cost 70 us,
 # most of it numpy's per-call overhead (np.diff twice, np.vstack, the whole spectrum divided by

@@ -11,8 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _person
 from .config import DetectorConfig
 from .labelling import DomainStats
+
+
+def _as(array: np.ndarray, dtype: type) -> np.ndarray:
+    """``array`` in ``dtype`` (no copy when it is already: the labelling's statistics)."""
+    return array if array.dtype == dtype else array.astype(dtype)
+
 
 __all__ = ["gate_reasons", "size_gate"]
 
@@ -29,10 +36,32 @@ def size_gate(stats: DomainStats, config: DetectorConfig, view_box: tuple[int, i
     ends there, not at the image border.  Domains with fewer than ``config.min_pixels`` pixels
     never pass.
     """
-    failures = _failures(stats, config, view_box)
-    keep = ~np.logical_or.reduce(list(failures.values()))
-    gated = np.flatnonzero(keep)
-    return gated[np.argsort(-stats.pixel_count[gated], kind="stable")]
+    # one compiled pass over the statistics (_person.size_gate): the numpy rules cost
+    # 0.025 ms on their own and ~0.07 ms in the pipeline, where the labelling has just evicted
+    # the interpreter's caches; _failures is the numpy definition (gate_reasons, the tests)
+    cut = config.min_height_when_cut_m
+    cut_width = config.min_width_when_cut_m
+    view_x0, view_y0, view_x1, view_y1 = view_box
+    return _person.size_gate(
+        _as(stats.pixel_count, np.int64),
+        _as(stats.box, np.int64),
+        _as(stats.height_min, np.float64),
+        _as(stats.height_max, np.float64),
+        _as(stats.width_min, np.float64),
+        _as(stats.width_max, np.float64),
+        view_x0,
+        view_y0,
+        view_x1,
+        view_y1,
+        config.border_px,
+        config.min_pixels,
+        config.min_height_m,
+        config.min_height_m if cut is None else min(cut, config.min_height_m),
+        config.max_height_m,
+        config.min_width_m,
+        config.min_width_m if cut_width is None else min(cut_width, config.min_width_m),
+        config.max_width_m,
+    )
 
 
 def gate_reasons(
@@ -46,12 +75,20 @@ def gate_reasons(
 
 
 def _failures(
-    stats: DomainStats, config: DetectorConfig, view_box: tuple[int, int, int, int]
+    stats: DomainStats,
+    config: DetectorConfig,
+    view_box: tuple[int, int, int, int],
+    index: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Each rule of the size gate and the domains (bool per domain) that fail it."""
-    height, width = stats.height_m, stats.width_m
+    """Each rule of the size gate and the domains (bool per domain, or per entry of ``index``
+    when given) that fail it."""
+    if index is None:
+        index = np.arange(len(stats))
+    pixel_count, box = stats.pixel_count[index], stats.box[index]
+    height = (stats.height_max[index] - stats.height_min[index]) / 1000.0
+    width = (stats.width_max[index] - stats.width_min[index]) / 1000.0
     view_x0, view_y0, view_x1, view_y1 = view_box
-    x0, y0, x1, y1 = stats.box.T
+    x0, y0, x1, y1 = box.T
     margin = config.border_px
     cut_vertically = (y0 <= view_y0 + margin) | (y1 >= view_y1 - margin)
     cut_sideways = (x0 <= view_x0 + margin) | (x1 >= view_x1 - margin)
@@ -62,7 +99,7 @@ def _failures(
     if config.min_width_when_cut_m is not None:
         min_width[cut_sideways] = min(config.min_width_when_cut_m, config.min_width_m)
     return {
-        "too few pixels": stats.pixel_count < config.min_pixels,
+        "too few pixels": pixel_count < config.min_pixels,
         "too short": height < min_height,
         "too tall": height > config.max_height_m,
         "too narrow": width < min_width,

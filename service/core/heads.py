@@ -8,19 +8,34 @@ narrow at both depths, a chair back or a cupboard is wide at both.
 
 The idea is PCL's (the ground-based people detector's head-based subclustering finds heads as
 local maxima of a height map); the widths are measured here in metres along the floor.
+
+:func:`top_profile` and :func:`head_columns` are the rule written in numpy; the pipeline runs
+the compiled kernels of ``_person.pyx`` (``_person.top_profile``, ``_person.head_columns`` and
+the batches of ``candidates.split_people`` and ``person_checks.person_checks``), which give
+the same columns, profiles and heads to the bit (``tests/test_person_kernel.py``: random
+profiles and masks, every candidate domain of the real frames).  Measured with line_profiler
+on the bench frames, the numpy version cost ~0.3 ms per domain, almost all of it call
+overhead (``maximum_filter1d``, ``_span_m``'s ``flatnonzero`` / ``searchsorted``); the kernel
+takes a few microseconds.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
+from . import _person
 from .floor import floor_axes
 from .frame import FloorPlane
+from .kernels import require_kernel
 
 __all__ = ["HeadRule", "TopProfile", "across_axis", "head_columns", "top_profile"]
+
+_KERNEL_VERSION = 1
+require_kernel(_person, _KERNEL_VERSION)
 
 
 @dataclass(frozen=True)
@@ -36,6 +51,20 @@ class HeadRule:
     min_gap_m: float
     peak_m: float
 
+    def kernel_args(self) -> tuple[float, float, float, float, float, float, float]:
+        """The rule as the kernels of ``_person.pyx`` take it: ``(head_depth_m, head_low_m,
+        head_high_m, shoulder_drop_m, shoulder_width_m, min_gap_m, peak_m)``."""
+        low, high = self.head_width_m
+        return (
+            float(self.head_depth_m),
+            float(low),
+            float(high),
+            float(self.shoulder_drop_m),
+            float(self.shoulder_width_m),
+            float(self.min_gap_m),
+            float(self.peak_m),
+        )
+
 
 @dataclass(frozen=True, eq=False)
 class TopProfile:
@@ -46,11 +75,17 @@ class TopProfile:
     across: np.ndarray
 
 
+@lru_cache(maxsize=8)
 def across_axis(floor: FloorPlane | None) -> np.ndarray:
-    """The across axis (float32 (3,)): the camera's x projected onto the floor, or x itself."""
+    """The across axis (float32 (3,), read-only): the camera's x projected onto the floor, or x
+    itself.  Cached: the candidates and the checks of one frame ask for the same floor's, and
+    ``floor_axes`` costs ~10 us."""
     if floor is None:
-        return np.array([1.0, 0.0, 0.0], dtype=np.float32)
-    return floor_axes(floor)[1]
+        axis = np.array([1.0, 0.0, 0.0], dtype=np.float32)
+    else:
+        axis = np.ascontiguousarray(floor_axes(floor)[1], dtype=np.float32)
+    axis.setflags(write=False)
+    return axis
 
 
 def top_profile(

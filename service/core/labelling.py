@@ -28,16 +28,12 @@ from . import _segment
 from .backproject import ray_factors
 from .floor import floor_axes
 from .frame import FloorPlane, Intrinsics
+from .kernels import require_kernel
 
 __all__ = ["DomainStats", "Labelling", "label_domains"]
 
 _KERNEL_VERSION = 5
-if getattr(_segment, "KERNEL_VERSION", None) != _KERNEL_VERSION:
-    raise ImportError(
-        f"service/core/_segment is built from another version of _segment.pyx (kernel version "
-        f"{getattr(_segment, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
-        "'pip install -e .' (or 'pip install .')"
-    )
+require_kernel(_segment, _KERNEL_VERSION)
 
 
 @dataclass(frozen=True, eq=False)

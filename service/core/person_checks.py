@@ -23,25 +23,38 @@ A domain failing a check is set aside like one the size gate drops; the reason i
 
 from __future__ import annotations
 
-import cv2
+import math
+
 import numpy as np
 
+from . import _person
 from .backproject import ray_factors
+from .candidates import _as, head_rule_args
 from .config import DetectorConfig
 from .frame import FloorPlane, Intrinsics
-from .heads import across_axis, head_columns, top_profile
+from .heads import across_axis
 from .labelling import Labelling
 
 __all__ = ["person_checks", "solidity"]
 
+# The reasons of the kernel's codes (``_person.check_domains``: 0 passes).
+_REASONS = {1: "not solid", 2: "floating", 3: "no head"}
+
 
 def solidity(mask: np.ndarray, closing_px: int) -> float:
-    """Pixels of ``mask`` over pixels of its closing by a ``closing_px`` square (1 = no hole)."""
-    pad = closing_px
-    padded = cv2.copyMakeBorder(np.ascontiguousarray(mask).view(np.uint8), pad, pad, pad, pad,
-                                cv2.BORDER_CONSTANT, value=0)  # fmt: skip
-    closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, np.ones((closing_px, closing_px), np.uint8))
-    return float(np.count_nonzero(mask)) / max(int(np.count_nonzero(closed)), 1)
+    """Pixels of ``mask`` over pixels of its closing by a ``closing_px`` square (1 = no hole).
+
+    The closing is OpenCV's (``morphologyEx(MORPH_CLOSE)`` of the mask framed by
+    ``closing_px`` zero pixels, the square anchored at its centre), computed by the bit-packed
+    kernel of ``_person.pyx`` (the OpenCV computation it replaced, ~65 us per gated domain,
+    is its reference in ``tests/person_reference.py``).
+    """
+    if mask.ndim != 2:
+        raise ValueError(f"mask must be 2-D, got shape {mask.shape}")
+    if closing_px < 1:
+        raise ValueError(f"closing_px must be >= 1, got {closing_px}")
+    pixels, closed = _person.mask_closing(np.asarray(mask).astype(np.uint8, copy=False), int(closing_px))
+    return float(pixels) / max(closed, 1)
 
 
 def person_checks(
@@ -53,54 +66,46 @@ def person_checks(
     config: DetectorConfig,
 ) -> dict[int, str]:
     """The candidates (indices into ``labelling.stats``) that fail a check, with the reason:
-    ``"not solid"``, ``"floating"`` or ``"no head"``; the others pass."""
-    from .candidates import head_rule
+    ``"not solid"``, ``"floating"`` or ``"no head"``; the others pass.
 
+    The checks run in that order, each only on the domains that passed the ones before, all
+    in one call of the compiled ``_person.check_domains`` (one pass over each domain's box for
+    the mask and its closing, one down its columns for the top profile, the head rule on the
+    profile).  The floating check's conditions on the domain's statistics (lowest point above
+    ``check_support_m``, not cut by the view at the bottom) are evaluated here, at once for
+    every candidate.  Before the kernel, the checks cost 0.5-1.8 ms a frame on the bench frames
+    (OpenCV's closing ~65 us and the numpy head rule ~0.3 ms per domain).
+    """
     failed: dict[int, str] = {}
     if not (config.check_solidity is not None or config.check_head or config.check_support_m is not None):
         return failed
-    stats, labels = labelling.stats, labelling.labels
+    if len(candidates) == 0:
+        return failed
+    stats = labelling.stats
+    floating = config.check_support_m is not None and floor is not None
     ku, kv = ray_factors(depth.shape, intrinsics)
-    axis = across_axis(floor)
-    rule = head_rule(config)
-    _, _, _, view_bottom = labelling.reading_box
-    for index in candidates.tolist():
-        x0, y0, x1, y1 = (int(v) for v in stats.box[index])
-        inside = labels[y0 : y1 + 1, x0 : x1 + 1] == int(stats.domain[index])
-        if (
-            config.check_solidity is not None
-            and solidity(inside, config.check_closing_px) < config.check_solidity
-        ):
-            failed[index] = "not solid"
-            continue
-        if (
-            config.check_support_m is not None
-            and floor is not None
-            and stats.height_min[index] > 1000.0 * config.check_support_m
-            and y1 < view_bottom - config.border_px
-            and not _hidden_below(inside, depth, x0, y0, config)
-        ):
-            failed[index] = "floating"
-            continue
-        if config.check_head:
-            profile = top_profile(inside, labelling.height, depth, x0, y0, ku, kv, axis)
-            if not head_columns(profile, rule, max_heads=1):
-                failed[index] = "no head"
+    reasons = _person.check_domains(
+        labelling.labels,
+        labelling.height,
+        np.ascontiguousarray(depth),
+        ku.reshape(-1),
+        kv.reshape(-1),
+        across_axis(floor),
+        np.ascontiguousarray(candidates, dtype=np.int64),
+        _as(stats.domain, np.int64),
+        _as(stats.box, np.int64),
+        _as(stats.height_min, np.float64),
+        1000.0 * config.check_support_m if floating else math.nan,  # type: ignore[operator]
+        labelling.reading_box[3] - config.border_px,
+        -1.0 if config.check_solidity is None else float(config.check_solidity),
+        config.check_closing_px,
+        config.check_head,
+        head_rule_args(config),
+        config.check_hidden_px,
+        float(config.check_hidden_mm),
+        float(config.check_hidden_share),
+    )
+    for index, reason in zip(candidates.tolist(), reasons.tolist(), strict=True):
+        if reason:
+            failed[index] = _REASONS[reason]
     return failed
-
-
-def _hidden_below(inside: np.ndarray, depth: np.ndarray, x0: int, y0: int, config: DetectorConfig) -> bool:
-    """Whether a nearer surface hides the domain's lower edge: below at least
-    ``check_hidden_share`` of its lowest pixels, within ``check_hidden_px`` rows, a pixel reads
-    ``check_hidden_mm`` nearer."""
-    rows = depth.shape[0]
-    columns = np.flatnonzero(inside.any(axis=0))
-    lowest = y0 + inside.shape[0] - 1 - np.argmax(inside[::-1, columns], axis=0)
-    image_columns = x0 + columns
-    own = depth[lowest, image_columns].astype(np.int32)
-    hidden = np.zeros(len(columns), dtype=bool)
-    for step in range(1, config.check_hidden_px + 1):
-        below = np.minimum(lowest + step, rows - 1)
-        other = depth[below, image_columns].astype(np.int32)
-        hidden |= (other > 0) & (other < own - config.check_hidden_mm)
-    return bool(hidden.mean() >= config.check_hidden_share)

@@ -10,16 +10,12 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from . import _results
+from .kernels import require_kernel
 
 __all__ = ["Detection", "Domain", "FloorUsed", "TargetMatch", "detection_to_dict", "detection_to_json"]
 
 _KERNEL_VERSION = 1
-if getattr(_results, "KERNEL_VERSION", None) != _KERNEL_VERSION:
-    raise ImportError(
-        f"service/core/_results is built from another version of _results.pyx (kernel version "
-        f"{getattr(_results, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
-        "'pip install -e .' (or 'pip install .')"
-    )
+require_kernel(_results, _KERNEL_VERSION)
 
 
 class FloorUsed(NamedTuple):
