@@ -26,14 +26,17 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
@@ -80,7 +83,7 @@ def encode(frame: Frame, frame_id: str) -> bytes:
 class NullDetector:
     """Answers every frame at once with no domains: the front end's own cost."""
 
-    def detect(self, frame: Frame) -> Any:
+    def detect(self, frame: Frame, *, floor_prior: Any = None) -> Any:
         from service.core.results import Detection
 
         return Detection(domains=(), timings={"total_ms": 0.0}, frame_id=frame.frame_id, shape=frame.shape)
@@ -170,33 +173,123 @@ def tree_rss_mb(pid: int) -> tuple[float, float, int, float]:
     return total, peak, len(pids), pss
 
 
+NO_SCOUTING_JSON5 = '{"scouting": {"multicast": {"enabled": false}, "gossip": {"enabled": false}}}'
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 class Service:
-    def __init__(self, workers: int, null: bool = False, processes: int = 0, heap_pad: bool = True) -> None:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        self.endpoint = f"tcp/127.0.0.1:{port}"
-        cmd = [sys.executable, __file__, "--serve", self.endpoint, "--workers", str(workers)]
-        if null:
-            cmd.append("--null")
-        if not heap_pad:
-            cmd.append("--no-heap-pad")
-        if processes:
-            cmd += ["--processes", str(processes)]
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
-        if line.strip() != "ready":
-            raise RuntimeError(f"service did not start: {line!r}")
+    """The service under test, in a process of its own.
+
+    By default the real command, ``fcm-people serve`` (``python -m service.cli serve``) with its
+    default settings but for the addresses: HTTP on a free loopback port, Zenoh in peer mode
+    listening on another, scouting off (``--config``); ready once ``/readyz`` answers 200.  So
+    everything the service does per frame is measured, and all it holds: the FastAPI app and
+    uvicorn, the metrics, the target registry and its recent frames (enrolment by reference,
+    up to ``enrol_cache_bytes``), the floor tracks.  ``workers`` and ``processes`` are passed
+    only when set (0: the service's defaults).
+
+    With ``front_only`` (the null detector, ``--front-only``, ``--no-heap-pad``) it is the bare
+    Zenoh front end with a detector, in a child of this script (``--serve``): no app, no
+    metrics, no recent frames.
+    """
+
+    def __init__(
+        self,
+        workers: int,
+        null: bool = False,
+        processes: int = 0,
+        heap_pad: bool = True,
+        front_only: bool = False,
+    ) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        self.http: str | None = None
+        self.proc: subprocess.Popen[Any]
+        self._folder = tempfile.TemporaryDirectory()
+        self._log = open(Path(self._folder.name) / "service.log", "w+b")
+        if null or front_only or not heap_pad:
+            cmd = [sys.executable, __file__, "--serve", self.endpoint, "--workers", str(max(1, workers))]
+            if null:
+                cmd.append("--null")
+            if not heap_pad:
+                cmd.append("--no-heap-pad")
+            if processes:
+                cmd += ["--processes", str(processes)]
+            self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            assert self.proc.stdout is not None
+            line = self.proc.stdout.readline()
+            if line.strip() != "ready":
+                raise RuntimeError(f"service did not start: {line!r}")
+            return
+        config = Path(self._folder.name) / "zenoh.json5"
+        config.write_text(NO_SCOUTING_JSON5)
+        port = _free_port()
+        cmd = [sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+        cmd += ["--mode", "peer", "--listen", self.endpoint, "--config", str(config)]
+        cmd += ["--log-level", "warning"]
+        cmd += ["--processes", str(processes)] if processes else []
+        cmd += ["--workers", str(workers)] if workers else []
+        self.http = f"http://127.0.0.1:{port}"
+        self.proc = subprocess.Popen(
+            cmd, cwd=REPO, stdin=subprocess.DEVNULL, stdout=self._log, stderr=self._log
+        )
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"fcm-people serve exited with {self.proc.returncode}:\n{self._output()}")
+            try:
+                if httpx.get(f"{self.http}/readyz", timeout=1.0).status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            time.sleep(0.05)
+        self.proc.kill()
+        raise RuntimeError(f"fcm-people serve was not ready within 120 s:\n{self._output()}")
+
+    def _output(self) -> str:
+        self._log.flush()
+        self._log.seek(0)
+        return self._log.read().decode(errors="replace")
+
+    def counters(self) -> dict[str, float]:
+        """The service's frame counters from ``/metrics`` (summed over robots), when it is the
+        real service."""
+        if self.http is None:
+            return {}
+        totals: dict[str, float] = {}
+        for line in httpx.get(f"{self.http}/metrics", timeout=5.0).text.splitlines():
+            name, _, value = line.partition(" ")
+            metric = name.split("{")[0]
+            if metric.startswith("fcm_people_") and metric.endswith("_total"):
+                totals[metric] = totals.get(metric, 0.0) + float(value)
+        return totals
 
     def close(self) -> None:
-        assert self.proc.stdin is not None
-        self.proc.stdin.close()
+        if self.http is None:
+            assert self.proc.stdin is not None
+            self.proc.stdin.close()
+        else:
+            counts = self.counters()
+            shown = " ".join(
+                f"{name}={counts.get(f'fcm_people_{name}_total', 0):.0f}"
+                for name in ("frames_received", "frames_dropped", "results_published", "errors")
+            )
+            print(f"stats {shown}", file=sys.stderr)
+            self.proc.send_signal(signal.SIGINT)
         try:
             self.proc.wait(30)
         except subprocess.TimeoutExpired:
             print("service did not exit within 30 s; killing it", file=sys.stderr)
             self.proc.kill()
+            self.proc.wait()
+        if self.http is not None and self.proc.returncode not in (0, -signal.SIGINT):
+            print(f"fcm-people serve exited with {self.proc.returncode}:\n{self._output()}", file=sys.stderr)
+        self._log.close()
+        self._folder.cleanup()
 
 
 # --------------------------------------------------------------------------------------------
@@ -212,6 +305,8 @@ class Robot:
         self.sent: dict[str, float] = {}
         self.latencies: list[float] = []
         self.detector_ms: list[float] = []
+        self.stages: list[dict[str, float]] = []  # the detector's own timings of each result
+        self.domains: list[int] = []  # gated domains in each result
         self.errors = 0
         self.arrived = threading.Event()
         self.lock = threading.Lock()
@@ -235,6 +330,8 @@ class Robot:
             else:
                 self.latencies.append((now - sent) * 1000.0)
                 self.detector_ms.append(float(result["timings"].get("total_ms", 0.0)))
+                self.stages.append({k: float(v) for k, v in result["timings"].items()})
+                self.domains.append(len(result.get("domains", ())))
         self.arrived.set()
 
     def put(self, payload: bytes, frame_id: str) -> None:
@@ -256,6 +353,9 @@ def latency_run(
         with robot.lock:
             robot.latencies.clear()
             robot.detector_ms.clear()
+            robot.stages.clear()
+            robot.domains.clear()
+            robot.errors = 0
             robot.sent.clear()
         period = 1.0 / fps
         n = int(seconds * fps)
@@ -277,8 +377,21 @@ def latency_run(
         with robot.lock:
             lat = np.array(robot.latencies)
             det = np.array(robot.detector_ms)
-            lost = len(robot.sent)
-    return {"sent": n, "results": len(lat), "dropped": lost, "lat": lat, "det": det}
+            stages, domains = list(robot.stages), np.array(robot.domains)
+            lost, errors = len(robot.sent), robot.errors
+    return {
+        "sent": n, "results": len(lat), "dropped": lost, "errors": errors, "lat": lat, "det": det,
+        "stages": stages, "domains": domains,
+    }  # fmt: skip
+
+
+def stage_p50s(stages: list[dict[str, float]]) -> dict[str, float]:
+    """The median of each stage the detector timed (its own names, in its order; a stage
+    missing from some results counts as 0 ms there)."""
+    names: dict[str, None] = {}
+    for timings in stages:
+        names.update(dict.fromkeys(timings))
+    return {name: pct(np.array([t.get(name, 0.0) for t in stages]), 50) for name in names}
 
 
 def throughput_run(endpoint: str, frames: list[Frame], robots: int, seconds: float) -> dict[str, Any]:
@@ -346,8 +459,15 @@ def main() -> None:
         help="cycle office1 and the 640x480 real scenes of ../shared/data (MOSD, UvA, Open3D, PCL) "
         "instead of office1 alone",
     )
+    parser.add_argument(
+        "--front-only",
+        action="store_true",
+        help="serve the bare Zenoh front end in a child of this script (no FastAPI app, metrics or "
+        "recent frames), as this benchmark did before it ran fcm-people serve",
+    )
     parser.add_argument("--null", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    requested_workers = args.workers  # 0: the service's own default
     args.workers = args.workers or max(1, args.processes)  # as service.settings.Settings does
     if args.serve:
         serve(args.serve, args.workers, args.null, args.processes, args.heap_pad)
@@ -362,10 +482,14 @@ def main() -> None:
         except FileNotFoundError as exc:
             parser.error(f"--scenes needs ../shared/data: {exc}")
         print(f"  cycling with {len(frames) - 1} real 640x480 scenes of ../shared/data, in turn")
+    real_service = args.heap_pad and not args.front_only
     print(
         f"host: {os.cpu_count()} CPUs; service: {args.workers} workers, {args.processes} detection "
-        "processes, peer mode, loopback TCP + shm"
+        "processes, peer mode, loopback TCP + shm; "
+        + ("fcm-people serve (default settings)" if real_service else "the bare Zenoh front end")
     )
+    load = os.getloadavg()
+    print(f"load average at the start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
     null_seconds = min(args.seconds, 10.0)
     service = Service(args.workers, null=True, heap_pad=args.heap_pad)
@@ -376,7 +500,12 @@ def main() -> None:
     finally:
         service.close()
 
-    service = Service(args.workers, processes=args.processes, heap_pad=args.heap_pad)
+    service = Service(
+        requested_workers if real_service else args.workers,
+        processes=args.processes,
+        heap_pad=args.heap_pad,
+        front_only=args.front_only,
+    )
     try:
         rss_idle = rss_mb(service.proc.pid)
         tree_idle = tree_rss_mb(service.proc.pid)
@@ -400,12 +529,22 @@ def main() -> None:
     row("front end + Zenoh CPU per result", null_cpu_ms, "-")
     print(
         f"   real detector ({args.seconds:g} s): {real['results']}/{real['sent']} results, "
-        f"{real['dropped']} dropped (latest frame wins)"
+        f"{real['dropped']} dropped (latest frame wins), {real['errors']} error payloads"
     )
     row("frame -> result p50", pct(real["lat"], 50), f"<= {TARGETS['p50_ms']:g} ms")
     row("frame -> result p99", pct(real["lat"], 99), f"<= {TARGETS['p99_ms']:g} ms")
     row("  of which detector p50 (result timings)", pct(real["det"], 50), "-")
     row("  latency - detector p50", pct(real["lat"] - real["det"], 50), "-")
+    row("  of which detector p99", pct(real["det"], 99), "-")
+    row("  latency - detector p99", pct(real["lat"] - real["det"], 99), "-")
+    if len(real["domains"]):
+        row("  gated domains per result (mean)", float(np.mean(real["domains"])), "-", "")
+    stages = stage_p50s(real["stages"])
+    if stages:
+        print("   the detector's stages, p50 (ms, from the results' timings):")
+        names = [n for n in stages if n != "total_ms"]
+        for i in range(0, len(names), 4):
+            print("     " + "  ".join(f"{n} {stages[n]:.2f}" for n in names[i : i + 4]))
     row("service CPU per result", (between[0] - before[0]) * 1000 / max(real["results"], 1), "-")
     row("service minor page faults per result", (between[1] - before[1]) / max(real["results"], 1), "-", "")
     print(f"\n2. throughput, {args.robots} robots closed loop, {args.throughput_seconds:g} s")
@@ -430,6 +569,8 @@ def main() -> None:
     row("tree RSS at the end", tree[0], f"<= {TARGETS['rss_mb']:g} MB", "MB")
     row("tree PSS at the end (shared pages split)", tree[3], f"<= {TARGETS['rss_mb']:g} MB", "MB")
     row("tree peak RSS (sum of VmHWM)", tree[1], f"<= {TARGETS['rss_mb']:g} MB", "MB")
+    load = os.getloadavg()
+    print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,10 @@
 ``create_app(settings)`` builds the app without loading anything; its lifespan then
 
 1. loads the detector once (``load_detector``, with every target profile of
-   ``<models>/targets/``; a bad model file stops the start-up with the model's own message) and
+   ``<models>/targets/``; a bad model file stops the start-up with the model's own message),
+   builds its colour table in the background when no target needed it already
+   (``service.processes.warm_colour_table``: 0.9 s that readiness no longer waits for;
+   detection without targets never reads it, an early enrolment waits for it), and
    the target registry (``service.targets.TargetRegistry``), which replaces ``state.detector``
    (and the Zenoh front end's) each time a target is enrolled or deleted and holds the recently
    detected frames (``service.recent.RecentFrames``, ``enrol_cache_*`` settings) that HTTP and
@@ -44,6 +47,7 @@ from service.api.state import ServiceState
 from service.core.detector import Detector
 from service.memory import freeze_startup_objects, keep_freed_heap
 from service.metrics import ServiceMetrics
+from service.processes import warm_colour_table
 from service.settings import Settings
 
 __all__ = ["JsonFormatter", "configure_logging", "create_app", "run"]
@@ -87,9 +91,7 @@ def configure_logging(level: str = "INFO", fmt: str = "text") -> None:
 def _load_detector(settings: Settings) -> Detector:
     from service.core.loading import load_detector
 
-    detector = load_detector(settings.models_dir, mode=settings.mode, target=settings.target)
-    detector.colour_lut  # noqa: B018  build the colour table now, not at the first enrolment
-    return detector
+    return load_detector(settings.models_dir, mode=settings.mode, target=settings.target)
 
 
 def _load_targets(settings: Settings, detector: Detector) -> Any:
@@ -138,7 +140,9 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     state: ServiceState = app.state.service
     settings = state.settings
     start = time.perf_counter()
+    log.info("loading models from %s", settings.models_dir or "the shipped models/")
     detector = await asyncio.to_thread(_load_detector, settings)
+    warm_colour_table(detector)  # in the background: neither detection nor readiness waits for it
     state.targets = await asyncio.to_thread(_load_targets, settings, detector)
     state.targets.add_listener(lambda new: setattr(state, "detector", new))
     state.detector = detector

@@ -100,6 +100,7 @@ __all__ = [
     "WorkerFailed",
     "decode_wire",
     "run_detection",
+    "warm_colour_table",
 ]
 
 log = logging.getLogger(__name__)
@@ -295,8 +296,34 @@ def _load(models_dir: str | None, mode: str) -> Any:
     folder = Path(models_dir) if models_dir else default_models_dir()
     shape = load_model(shape_model_path(folder, mode), expected_format=SHAPE_FORMAT)  # type: ignore[arg-type]
     detector = Detector(shape, config=config_for_mode(mode))  # type: ignore[arg-type]
-    detector.colour_lut  # noqa: B018  build the colour table now, not at the first frame
+    warm_colour_table(detector)  # while the parent starts; a frame that needs it waits for it
     return detector
+
+
+def warm_colour_table(detector: Any) -> threading.Thread:
+    """Build ``detector``'s colour table (``Detector.colour_lut``: 0.9 s of one core, 13.6 MB,
+    one per process) in a daemon thread, so that readiness does not wait for it; returns the
+    thread.
+
+    A detector with targets already has its table (it is built with the detector).  Without
+    targets, detection never reads it; enrolment (and, in a detection process, the histograms
+    kept for enrolment by reference) does, and a caller that comes while it is being built
+    waits for it (``service.core.detector.colour_lut`` builds it once per process, under a
+    lock).  Measured with ``bench/bench_startup.py``: this takes the build off the 3 s start-up
+    budget (see ``service/app.py``).  A failed build is logged and left to the first use."""
+
+    def build() -> None:
+        start = time.perf_counter()
+        try:
+            detector.colour_lut  # noqa: B018
+        except Exception:
+            log.exception("building the colour table failed; it will be built at its first use")
+            return
+        log.debug("colour table ready after %.0f ms", (time.perf_counter() - start) * 1000.0)
+
+    thread = threading.Thread(target=build, name="fcm-colour-table", daemon=True)
+    thread.start()
+    return thread
 
 
 class _WorkerState:

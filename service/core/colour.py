@@ -83,6 +83,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _colour
+from .kernels import require_kernel
 
 __all__ = [
     "CATEGORICAL_COLOUR_NAMES",
@@ -156,12 +157,7 @@ _XYZ_N_D65: Final[NDArray[np.float64]] = _M_SRGB_TO_XYZ.sum(axis=1)
 _N_COLOURS: Final[int] = len(CATEGORICAL_COLOUR_NAMES)
 
 _KERNEL_VERSION: Final[int] = 1
-if getattr(_colour, "KERNEL_VERSION", None) != _KERNEL_VERSION:
-    raise ImportError(
-        f"service/core/_colour is built from another version of _colour.pyx (kernel version "
-        f"{getattr(_colour, 'KERNEL_VERSION', None)}, expected {_KERNEL_VERSION}): rebuild it with "
-        "'pip install -e .' (or 'pip install .')"
-    )
+require_kernel(_colour, _KERNEL_VERSION)
 
 
 # --------------------------------------------------------------------------------------------
@@ -452,7 +448,22 @@ def colour_memberships(rgb: ArrayLike, *, m: float = 2.0) -> NDArray[np.float64]
 # not on every real domain (worst 0.0074); only 128 meets it there, at 10 s and 109 MB.
 DEFAULT_LUT_LEVELS: Final[int] = 64
 
-_LUT_CHUNK: Final[int] = 16384  # cells per CIEDE2000 batch: bounds the temporaries to ~30 MB
+# Cells per CIEDE2000 batch.  What the chunk decides is where glibc's malloc puts the batch's
+# float64 temporaries (chunk x 13 values each): 1024 cells make them 104 KiB, below the 128 KiB
+# mmap threshold, so they come from the heap and are reused from batch to batch; larger ones
+# become a fresh mmap each, page-faulted in and unmapped again, once the heap top cannot hold
+# them.  ``service.memory.keep_freed_heap`` (``mallopt(M_TOP_PAD)``, which also freezes the
+# threshold at 128 KiB) is in force in the service and its detection processes.  First build in
+# a fresh process with it, 2-core machine (3 runs each from 2048 down):
+#   chunk (cells)       16384   4096    2048       1024       512
+#   in the main thread  2.3 s   0.84 s  2.0-2.4 s  0.86-0.91  0.90-0.99
+#     minor faults      550k    6k      376k       3.2-3.7k   2.7-3.3k
+#   in another thread   2.1 s   1.76 s  0.81-0.95  0.87-0.95  0.95-1.03
+#     minor faults      458k    314k    5k         3.7k       3.3k
+# Without the pad (the CLI, the tests) glibc trims the heap between batches and every chunk
+# size takes 1.4-1.5 s (210k faults).  The table is the same to the bit whatever the chunk
+# (every step is per cell); the build times in the table above were measured with 16384.
+_LUT_CHUNK: Final[int] = 1024
 _GATHER_CHUNK: Final[int] = 8192  # pixels per table gather in the histogram (~0.4 MB, stays in cache)
 
 
@@ -489,7 +500,7 @@ def build_membership_lut(levels: int = DEFAULT_LUT_LEVELS, m: float = 2.0) -> ND
     Notes
     -----
     The cells are evaluated in chunks of a few thousand so that memory stays bounded; the
-    default 64³ table takes about a second and 13.6 MB.  Index it with :func:`lut_flat_index`.
+    default 64³ table takes 0.9-1.5 s and 13.6 MB (see ``_LUT_CHUNK``).  Index it with :func:`lut_flat_index`.
     """
     levels = _check_levels(levels)
     m = _check_m(m)
