@@ -9,7 +9,7 @@ several minutes.
     python bench/ablation_shape.py --placement-seeds 10 # default vs the best candidate, 10 seeds
 
 The first table drops one change of the default at a time.  The second holds the variants tried
-against it (issue 2), within the paper's family (P-type descriptors, FCM memberships).  Variants
+against it, within the paper's family (P-type descriptors, FCM memberships).  Variants
 that a model file cannot hold (standardised features, nearest prototype per class) and
 hard-negative weighting are fitted here through ``cross_validate(fit=...)``: measured, not
 shipped.  ``--placement-seeds`` repeats the cross-validation of the default and of the best

@@ -1,4 +1,4 @@
-"""Client-side cost per 640x480 RGB-D frame (issue 4, item 6): prints figures, never asserts.
+"""Client-side cost per 640x480 RGB-D frame: prints figures, never asserts.
 
     /work/venv/bin/python bench/bench_client.py [--runs 300]
 
@@ -20,7 +20,7 @@ What is timed, per frame (median and 90th percentile over ``--runs``), excluding
   encoded 1.5 MB alone (the kernel copy and loopback TCP, what any client pays), and a path
   without httpx (HTTP header + the arrays by ``sendmsg``, no user-space copy).
 
-Target (issue 4): <= 1 ms per frame for encode + send.
+Target: <= 1 ms per frame for encode + send.
 """
 
 from __future__ import annotations

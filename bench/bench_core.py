@@ -1,4 +1,4 @@
-"""Benchmark of the detection core (issue 2, item 8): prints figures, never asserts a time.
+"""Benchmark of the detection core: prints figures, never asserts a time.
 
     /work/venv/bin/python bench/bench_core.py [--runs 30] [--no-data] [--no-pcl] [--cprofile] [--stages]
                                               [--added-stages-only]
@@ -12,7 +12,7 @@ Then the cost of the paper's resampling (delta = 0.1 px) against a fixed n = 256
 on 100 samples (80 features, 50/50), and PCL's people detector on the same frames when
 ``bench/pcl_people/pcl_people`` is built (``bench/pcl_people/build.sh``).
 
-Targets (issue 2): whole pipeline <= 5 ms per 640x480 frame, >= 6x faster than PCL's people
+Targets: whole pipeline <= 5 ms per 640x480 frame, >= 6x faster than PCL's people
 detector on the same frame; training <= 1.5 ms for 100 samples.  The stages the default added
 to the paper's (the floor fit, the person candidates, the person checks) <= 1 ms together: the
 first section prints, per frame, the medians and minima of ``floor_ms``, ``candidates_ms`` and

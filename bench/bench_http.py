@@ -5,7 +5,7 @@ and server do not share a GIL), then sends the same frame ``--runs`` times, one 
 time over one keep-alive connection, as a raw wire frame (``application/octet-stream``) and as
 multipart PNG files.
 Prints client-side p50 / p90 / min, and the server's own detection time for comparison.
-Prints figures only; it never asserts (the issue's target is HTTP raw <= 12 ms p50).
+Prints figures only; it never asserts (the target is HTTP raw <= 12 ms p50).
 
     python bench/bench_http.py [--runs 50] [--processes N]
 

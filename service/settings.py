@@ -71,19 +71,18 @@ class Settings(BaseSettings):
     workers: int = Field(
         0, ge=0, le=64, description="detection threads (0: one, or one per detection process)"
     )
-    # detect_processes, measured (bench/bench_zenoh.py --seconds 30 --throughput-seconds 15
-    # [--processes 2], 2 vCPUs otherwise idle, office1 640x480 with colour; this round, after
-    # service.memory and detection_to_json):
+    # detect_processes, measured with bench/bench_zenoh.py (2 vCPUs otherwise idle, office1
+    # 640x480 with colour, 30 fps, then 4 robots closed loop).  With the compiled kernels
+    # (commit f6d5eac, docs/speed.md): N = 0, one thread: p50 / p99 9.0 / 11.6 ms, 193 results/s,
+    # RSS 200 MB (PSS 158).  Before them (numpy detector, commit 0b54536):
     #   N  threads  Zenoh p50 / p99 at 30 fps   4 robots closed loop   tree RSS (PSS) at the end
-    #   0  2        19.7 / 28.3 ms               64 results/s           203 MB (151)
     #   0  1        16.9 / 23.7 ms               75 results/s           188 MB (136)
     #   2  2        20.4-20.9 / 34.2-35.1 ms     101-104 results/s      466-468 MB (326-328)
-    # (bench/bench_http.py raw wire p50, previous round: 16.7 ms with N = 0, 19.0 ms with N = 2:
-    # one request at a time gains nothing and pays the pipe.)  Two processes give 1.5x the
-    # frames/s, but each worker holds its own interpreter, OpenCV, models and heap pad (~145 MB
-    # RSS), so the tree breaks the RSS <= 250 MB target, the one target the threads meet, while
-    # still missing 120/s and 8 ms.  Default: 0; use --processes 2 where memory allows and
-    # throughput matters.
+    # and over HTTP (bench/bench_http.py raw wire p50) 16.7 ms with N = 0, 19.0 ms with N = 2:
+    # one request at a time gains nothing and pays the pipe.  Each worker process holds its own
+    # interpreter, OpenCV, models and heap pad (~145 MB RSS), so two break the 250 MB memory
+    # target, and the threads alone now reach 120 results/s.  Default: 0; use --processes 2
+    # where memory allows and throughput from many robots matters.
     detect_processes: int = Field(
         DEFAULT_DETECT_PROCESSES,
         ge=0,

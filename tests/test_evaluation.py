@@ -1,4 +1,4 @@
-"""Evaluation (issue 5): IoU matching, the paper's four metrics (§6.2), stage attribution, the
+"""Evaluation: IoU matching, the paper's four metrics (§6.2), stage attribution, the
 data set layout round trip and bad input.  The baselines (HOG+SVM, PCL) are optional installs and
 are not run here."""
 

@@ -38,7 +38,7 @@ REFERENCES = REPO / "service" / "floor_references.json"
 KINECT = Intrinsics(525.0, 525.0, 319.5, 239.5)
 
 # Accuracy asked of the fit where the floor is in full view (synthetic rooms, re-rendered real
-# frames): the figures.
+# frames): the accuracy a floor fit must reach to be of use.
 MAX_ANGLE_DEG = 2.0
 MAX_OFFSET_MM = 30.0
 

@@ -14,7 +14,7 @@ where it starts; decided here (see ``DetectorConfig.contour``):
 
 Contours are ``(K, 2)`` arrays of ``[x, y]`` pixel coordinates.
 
-Speed (issue 2): the border following and the dilation run in a compiled kernel
+Speed: the border following and the dilation run in a compiled kernel
 (``_outline.pyx``) that finds the mask's 8-connected parts over its runs and traces the outer
 border of the largest exactly as ``cv2.findContours`` traces it, without OpenCV's copies of the
 image: a few microseconds for a domain's outline where OpenCV took 30-100 us.  Two parts of

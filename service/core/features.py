@@ -3,7 +3,7 @@
 The same functions serve detection (``Detector``) and training (silhouettes without depth), so
 the descriptors a model was trained on are the ones it is applied to.
 
-Speed (issue 2): per gated domain the stage used to cost 150-400 us, nearly all of it the
+Speed: per gated domain the stage used to cost 150-400 us, nearly all of it the
 overhead of some 40 numpy and OpenCV calls (a mask, the upper half, its bounding box, a copy to
 grey levels, the resize, a threshold, a pad, the dilation, ``findContours``, the resampling, the
 FFT).  Now one compiled pass over the box (``_outline.label_upper_pass``) gives the domain's
@@ -97,7 +97,7 @@ def _resize_top_left(mask: np.ndarray, scale: float, rows: int, cols: int) -> np
     """``resize_mask(mask, scale)`` cut to a top-left part holding all its True pixels, for a
     ``mask`` that is False outside ``mask[:rows, :cols]``: only that corner of ``mask`` is resized.
 
-    Speed (issue 2): ``cv2.resize`` with ``INTER_AREA`` costs ~3 ns per source pixel (50 us for
+    Speed: ``cv2.resize`` with ``INTER_AREA`` costs ~3 ns per source pixel (50 us for
     a 119 x 119 box, 430 us for 400 x 400), while the upper half fills only the top half of its
     domain's box (median over the real gated domains; 42 % of the box's area on average).
     OpenCV computes each output pixel from its own footprint, with weights set by the scale

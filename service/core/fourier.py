@@ -27,7 +27,7 @@ __all__ = ["descriptors_of_samples", "p_type_descriptors", "resample_curve"]
 _KERNEL_VERSION = 1
 require_kernel(_fourier, _KERNEL_VERSION)
 
-# Speed (issue 2): with n = 256 the descriptors of a closed outline of ~250 pixels cost 70 us,
+# Speed: with n = 256 the descriptors of a closed outline of ~250 pixels cost 70 us,
 # most of it numpy's per-call overhead (np.diff twice, np.vstack, the whole spectrum divided by
 # n, the order indices rebuilt each call) rather than arithmetic.  The functions below make the
 # same floating-point operations on the same values in the same order, so the descriptors are
