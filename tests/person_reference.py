@@ -19,6 +19,9 @@ import cv2
 import numpy as np
 
 from service.core.backproject import ray_factors
+
+# the head rule's arguments and the relabelling of cut domains were not compiled: the service's own
+from service.core.candidates import _points_mm, _relabel_parts, head_rule
 from service.core.config import DetectorConfig
 from service.core.floor import floor_axes
 from service.core.frame import FloorPlane, Intrinsics
@@ -225,94 +228,6 @@ def _cut_columns(profile: TopProfile, config: DetectorConfig) -> list[int]:
         if len(known):
             cuts.append(int(known[np.argmin(np.abs(across[known] - halfway))]))
     return cuts
-
-
-def head_rule(config: DetectorConfig) -> HeadRule:
-    """The head-and-shoulders rule of ``config`` (``heads.HeadRule``)."""
-    return HeadRule(
-        head_depth_m=config.head_depth_m,
-        head_width_m=config.head_width_m,
-        shoulder_drop_m=config.shoulder_drop_m,
-        shoulder_width_m=config.shoulder_width_m,
-        min_gap_m=config.head_min_gap_m,
-        peak_m=config.head_peak_m,
-    )
-
-
-def _points_mm(
-    depth: np.ndarray, intrinsics: Intrinsics, rows: np.ndarray, cols: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Camera-frame x, y, z (float32 mm) of the pixels ``(rows, cols)``, as the kernel has them."""
-    ku, kv = ray_factors(depth.shape, intrinsics)
-    z = depth[rows, cols].astype(np.float32)
-    return ku[0, cols] * z, kv[rows, 0] * z, z
-
-
-def _relabel_parts(
-    labelling: Labelling,
-    depth: np.ndarray,
-    intrinsics: Intrinsics,
-    floor: FloorPlane | None,
-    parts: list[tuple[int, list[np.ndarray]]],
-) -> Labelling:
-    """Give the parts of each split domain after the first a new label, and measure them all."""
-    stats = labelling.stats
-    labels = labelling.labels
-    _, (ax, ay, az) = floor_axes(floor)
-    n = len(stats)
-    new_rows: dict[str, list] = {k: [] for k in ("count", "box", "ext", "sum")}
-    replaced: dict[int, tuple] = {}
-    next_label = n
-    for domain, masks in parts:
-        x0, y0, _, _ = (int(v) for v in stats.box[domain])
-        for k, mask in enumerate(masks):
-            r, c = np.nonzero(mask)
-            rows, cols = r + y0, c + x0
-            label = domain if k == 0 else next_label
-            if k:
-                next_label += 1
-                labels[rows, cols] = label
-            x, y, z = _points_mm(depth, intrinsics, rows, cols)
-            h = labelling.height[rows, cols]
-            w = x if floor is None else ax * x + ay * y + az * z
-            measured = (
-                len(r),
-                (int(cols.min()), int(rows.min()), int(cols.max()), int(rows.max())),
-                (float(h.min()), float(h.max()), float(w.min()), float(w.max())),
-                (
-                    float(x.sum(dtype=np.float64)),
-                    float(y.sum(dtype=np.float64)),
-                    float(z.sum(dtype=np.float64)),
-                ),
-            )
-            if k == 0:
-                replaced[domain] = measured
-            else:
-                for key, value in zip(new_rows, measured, strict=True):
-                    new_rows[key].append(value)
-    count = np.concatenate([stats.pixel_count, np.array(new_rows["count"], dtype=np.int64)])
-    box = np.concatenate([stats.box, np.array(new_rows["box"], dtype=stats.box.dtype).reshape(-1, 4)])
-    ext = np.concatenate(
-        [np.stack([stats.height_min, stats.height_max, stats.width_min, stats.width_max], axis=1),
-         np.array(new_rows["ext"], dtype=np.float64).reshape(-1, 4)]
-    )  # fmt: skip
-    sums = np.concatenate([stats.point_sum, np.array(new_rows["sum"], dtype=np.float64).reshape(-1, 3)])
-    for domain, (c, b, e, s) in replaced.items():
-        count[domain], box[domain], ext[domain], sums[domain] = c, b, e, s
-    return dataclasses.replace(
-        labelling,
-        labels=labels,
-        stats=DomainStats(
-            domain=np.arange(len(count)),
-            pixel_count=count,
-            box=box,
-            height_min=ext[:, 0].copy(),
-            height_max=ext[:, 1].copy(),
-            width_min=ext[:, 2].copy(),
-            width_max=ext[:, 3].copy(),
-            point_sum=sums,
-        ),
-    )
 
 
 # ---- person_checks.py ----
