@@ -48,6 +48,10 @@ class PendingFrames:
     ``ttl_s`` seconds.  Adding past the limit, or an entry older than ``ttl_s``, expires the
     oldest (counted in ``stats.expired``): nothing grows without bound when the service drops
     frames (latest frame wins) or is gone.
+
+    A result that arrives before anyone waits for it (a fast error reply, between ``send`` and
+    ``wait_result``) is kept among the last ``limit`` resolved frames, for ``ttl_s`` seconds, so
+    that a later :meth:`waiter` still finds it.
     """
 
     def __init__(self, stats: SenderStats, *, limit: int = 64, ttl_s: float = 10.0) -> None:
@@ -55,12 +59,14 @@ class PendingFrames:
             raise ValueError(f"pending limit must be >= 1 and ttl > 0, got {limit}, {ttl_s}")
         self.stats, self.limit, self.ttl_s = stats, limit, ttl_s
         self._entries: OrderedDict[str, _Entry] = OrderedDict()
+        self._resolved: OrderedDict[str, _Entry] = OrderedDict()
         self._lock = threading.Lock()
 
     def add(self, frame_id: str) -> None:
         now = time.perf_counter()
         with self._lock:
             self._entries.pop(frame_id, None)  # a resent id replaces its older entry
+            self._resolved.pop(frame_id, None)
             self._expire(now)
             while len(self._entries) >= self.limit:
                 self._entries.popitem(last=False)
@@ -74,6 +80,10 @@ class PendingFrames:
                 break
             self._entries.popitem(last=False)
             self.stats.expired += 1
+        while self._resolved and (
+            len(self._resolved) > self.limit or now - next(iter(self._resolved.values())).sent > self.ttl_s
+        ):
+            self._resolved.popitem(last=False)
 
     def resolve(self, frame_id: str, make: Callable[[float | None], DetectionResult]) -> DetectionResult:
         """Match a result to its frame: ``make(latency_ms)`` builds it; waiters are woken."""
@@ -89,11 +99,17 @@ class PendingFrames:
             entry.result = result
             entry.event.set()
             self.stats.latencies_ms.append(latency or 0.0)
+            with self._lock:
+                self._resolved[frame_id] = entry
+                self._expire(now)
         return result
 
     def waiter(self, frame_id: str) -> _Entry | None:
+        """The entry of a pending frame, or of one resolved lately (its event already set)."""
         with self._lock:
-            return self._entries.get(frame_id)
+            self._expire(time.perf_counter())
+            entry = self._entries.get(frame_id)
+            return self._resolved.get(frame_id) if entry is None else entry
 
     def __len__(self) -> int:
         with self._lock:

@@ -261,11 +261,12 @@ class ZenohSender:
         ------
         DetectTimeout
             If it does not arrive within ``timeout`` (the service may have dropped the frame
-            for a newer one of this robot), or the frame is no longer pending.
+            for a newer one of this robot), or the frame was never sent or its entry expired
+            (a result that came before this call is kept a while: see ``PendingFrames``).
         """
         entry = self.pending.waiter(frame_id)
         if entry is None:
-            raise DetectTimeout(f"frame {frame_id!r} is not pending (its result came already, or it expired)")
+            raise DetectTimeout(f"frame {frame_id!r} is not pending (never sent by this sender, or expired)")
         if not entry.event.wait(timeout):
             raise DetectTimeout(f"no result for frame {frame_id!r} within {timeout} s")
         assert entry.result is not None

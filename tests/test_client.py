@@ -13,6 +13,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -398,6 +399,25 @@ def test_pending_frames_are_bounded_and_expire() -> None:
     assert len(short) == 0
 
 
+def test_a_result_that_came_before_the_wait_is_found() -> None:
+    """A fast reply (an error) can arrive between ``send`` and ``wait_result``: the waiter
+    still gets it, and the resolved frames kept for that are bounded like the pending ones."""
+    from client._pending import PendingFrames, SenderStats
+
+    pending = PendingFrames(SenderStats(), limit=3, ttl_s=60)
+    pending.add("early")
+    pending.resolve("early", lambda latency: DetectionResult(frame_id="early", latency_ms=latency))
+    entry = pending.waiter("early")
+    assert entry is not None and entry.event.is_set() and entry.result is not None
+    assert entry.result.frame_id == "early" and len(pending) == 0
+    for i in range(5):
+        pending.add(f"f{i}")
+        pending.resolve(f"f{i}", lambda latency: DetectionResult(frame_id="x", latency_ms=latency))
+    assert pending.waiter("early") is None  # pushed out by three later results
+    assert pending.waiter("f4") is not None and pending.waiter("f1") is None
+    assert pending.waiter("never sent") is None
+
+
 # --------------------------------------------------------------------------------------------
 # HTTP
 # --------------------------------------------------------------------------------------------
@@ -593,9 +613,15 @@ def test_zenoh_errors_are_typed(zenoh_service: str) -> None:
         fid = sender.send(blank)
         result = sender.wait_result(fid, WAIT)
         assert isinstance(result.error, RequestRejected) and result.error.code == "bad_frame"
+        # the reply of a bad frame comes at once: waiting only after it came still finds it
+        late = sender.send(blank, frame_id="blank-late")
+        deadline = time.monotonic() + WAIT
+        while sender.stats.errors < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert sender.wait_result(late, 0.0).error is not None
         with pytest.raises(RequestRejected, match="bad_frame"):
             sender.detect(blank, timeout=WAIT)
-        assert sender.stats.errors == 2
+        assert sender.stats.errors == 3
 
 
 def test_zenoh_without_a_service_times_out_and_expires() -> None:
