@@ -19,6 +19,21 @@ import numpy as np
 
 # the settings, the result and the pose helpers were not compiled: the service's own
 from service.core.floor_fit import FloorFit, FloorFitSettings, plane_angle_deg, sensor_pose
+
+# and the helpers that were not compiled, the same functions as the service's
+from service.core.floor_fit import (
+    _Candidate,
+    _check_inputs,
+    _cone_sin2,
+    _draw_table,
+    _failure,
+    _grid_rays,
+    _pose_text,
+    _score,
+    _smallest_eigenvector,
+    _stride,
+    _support,
+)
 from service.core.frame import FloorPlane, FrameError, Intrinsics
 
 __all__ = [
@@ -47,27 +62,6 @@ class _Grid:
     valid: np.ndarray
     below_centre: np.ndarray
     shape: tuple[int, int]
-
-
-def _stride(shape: tuple[int, int], max_samples: int) -> int:
-    return max(1, math.ceil(math.sqrt(shape[0] * shape[1] / max_samples)))
-
-
-@lru_cache(maxsize=16)
-def _grid_rays(
-    shape: tuple[int, int], intrinsics: Intrinsics, stride: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ray factors ``x/z`` ``(1, w)`` and ``y/z`` ``(h, 1)`` of the sampled pixels (the centre
-    pixel of each ``stride`` block) and which grid points lie below the optical centre."""
-    offset = stride // 2
-    cols = np.arange(offset, shape[1], stride, dtype=np.float64)
-    rows = np.arange(offset, shape[0], stride, dtype=np.float64)
-    kx = ((cols - intrinsics.cx) / intrinsics.fx).astype(np.float32)[None, :]
-    ky = ((rows - intrinsics.cy) / intrinsics.fy).astype(np.float32)[:, None]
-    below = np.repeat(rows > intrinsics.cy, len(cols))
-    for array in (kx, ky, below):
-        array.setflags(write=False)
-    return kx, ky, below
 
 
 def _sample(depth: np.ndarray, intrinsics: Intrinsics, settings: FloorFitSettings) -> _Grid:
@@ -121,13 +115,6 @@ class _Draws:
         return block
 
 
-@lru_cache(maxsize=4)
-def _draw_table(seed: int, size: int) -> np.ndarray:
-    table = np.random.default_rng(seed).random(size)
-    table.setflags(write=False)
-    return table
-
-
 # --------------------------------------------------------------------------------------------
 # bounds, seeds and hypotheses
 # --------------------------------------------------------------------------------------------
@@ -158,10 +145,6 @@ class _Bounds:
         if self.prior is not None:
             ok &= self.prior @ normals >= self.min_cos
         return ok
-
-
-def _cone_sin2(angle: float, margin_deg: float) -> float:
-    return math.sin(min(math.radians(89.0), angle + math.radians(margin_deg))) ** 2
 
 
 @lru_cache(maxsize=8)
@@ -259,51 +242,6 @@ def _hypotheses(
 # --------------------------------------------------------------------------------------------
 # one search: preemptive scoring, least squares
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class _Candidate:
-    normal: tuple[float, float, float]  # unit, up
-    d: float
-    inliers: int
-    rms_mm: float
-    area_m2: float
-    above: int  # valid points between one and three inlier tolerances above the plane
-    under: int  # valid points more than below_mm under the plane
-
-    def plane(self) -> FloorPlane:
-        return FloorPlane(*self.normal, self.d)
-
-
-def _score(distance: np.ndarray, tolerance: np.float32, below: np.float32) -> np.ndarray:
-    """Per row of signed distances ``(k, n)``: the inliers, minus the points in the band just
-    above (one to three tolerances: the rest of a vertical surface that the plane cuts), minus
-    the points more than ``below`` under the plane (nothing is seen through a floor)."""
-    weight = (np.abs(distance) < tolerance).astype(np.float32)
-    weight -= np.abs(distance - 2 * tolerance) < tolerance
-    weight -= distance < -below
-    return weight.sum(axis=1)
-
-
-def _smallest_eigenvector(
-    scatter: np.ndarray, guess: tuple[float, float, float]
-) -> tuple[float, float, float]:
-    """The unit eigenvector, oriented up (``b <= 0``), of the smallest eigenvalue of a 3x3
-    scatter matrix: two steps of inverse iteration from ``guess`` with the adjugate (which has
-    the inverse's eigenvectors).  A plane's smallest eigenvalue is ~1e-3 of the next (noise
-    against extent), so two steps reach float precision; ``numpy.linalg.eigh`` costs ~8 us a
-    call here, this ~1.5 us."""
-    (a, b, c), (_, e, f), (_, _, i) = scatter.tolist()
-    m00, m01, m02 = e * i - f * f, c * f - b * i, b * f - c * e
-    m11, m12, m22 = a * i - c * c, b * c - a * f, a * e - b * b
-    x, y, z = guess
-    for _ in range(2):
-        x, y, z = m00 * x + m01 * y + m02 * z, m01 * x + m11 * y + m12 * z, m02 * x + m12 * y + m22 * z
-        norm = math.sqrt(x * x + y * y + z * z)
-        if not norm > 0:
-            return guess
-        x, y, z = x / norm, y / norm, z / norm
-    return (-x, -y, -z) if y > 0 else (x, y, z)
 
 
 # The narrowest inlier band of the least-squares passes, metres.
@@ -427,24 +365,6 @@ def _measure(
     )
 
 
-def _failure(candidate: _Candidate | None, min_inliers: int, settings: FloorFitSettings) -> str | None:
-    """Why ``candidate`` is not a floor, or None when it is one."""
-    if candidate is None:
-        return "no admissible plane"
-    if candidate.inliers < min_inliers:
-        return f"the best plane has {candidate.inliers} supporting points (< {min_inliers})"
-    if candidate.area_m2 < settings.min_area_m2:
-        return f"the best plane covers {candidate.area_m2:.2f} m^2 (< {settings.min_area_m2} m^2)"
-    if candidate.under > settings.max_under_fraction * candidate.inliers:
-        return f"the best plane has {candidate.under} points under it ({candidate.inliers} on it)"
-    if candidate.above > settings.max_above_fraction * candidate.inliers:
-        return (
-            f"the best plane cuts a vertical surface ({candidate.above} points just above it, "
-            f"{candidate.inliers} on it)"
-        )
-    return None
-
-
 def _lowest(
     grid: _Grid,
     valid_xyz: np.ndarray,
@@ -480,27 +400,6 @@ def _lowest(
 # --------------------------------------------------------------------------------------------
 
 
-def _check_inputs(depth: object, intrinsics: object, prior: object, given: object, settings: object) -> None:
-    if not isinstance(depth, np.ndarray):
-        raise FrameError(f"depth must be a numpy array, got {type(depth).__name__}")
-    if depth.ndim != 2 or depth.dtype != np.uint16:
-        raise FrameError(
-            f"depth must be uint16 millimetres of shape (H, W), got dtype {depth.dtype} shape {depth.shape}"
-        )
-    if depth.shape[0] < 2 or depth.shape[1] < 2:
-        raise FrameError(f"depth must be at least 2x2 pixels, got shape {depth.shape}")
-    if not isinstance(intrinsics, Intrinsics):
-        raise FrameError(f"intrinsics must be an Intrinsics, got {type(intrinsics).__name__}")
-    if prior is not None and not isinstance(prior, FloorPlane):
-        raise FrameError(f"prior must be a FloorPlane or None, got {type(prior).__name__}")
-    if not isinstance(given, bool):
-        raise ValueError(f"given must be a bool, got {type(given).__name__}")
-    if given and prior is None:
-        raise ValueError("given=True needs the frame's floor as prior")
-    if not isinstance(settings, FloorFitSettings):
-        raise ValueError(f"settings must be a FloorFitSettings, got {type(settings).__name__}")
-
-
 def _prior_voters(grid: _Grid, prior: FloorPlane, settings: FloorFitSettings) -> np.ndarray:
     """Valid points that some plane within the prior's bounds could support: ``|h| <= offset +
     2 sin(angle / 2) |p| + inlier``, ``h`` the height above the prior, ``|p|`` the range."""
@@ -510,20 +409,6 @@ def _prior_voters(grid: _Grid, prior: FloorPlane, settings: FloorFitSettings) ->
     reach *= np.float32(2.0 * math.sin(math.radians(settings.prior_max_angle_deg) / 2.0))
     reach += np.float32(settings.prior_max_offset_m + settings.inlier_mm / 1000.0)
     return grid.valid & (np.abs(height) <= reach)
-
-
-def _support(valid_xyz: np.ndarray, plane: FloorPlane, tolerance_mm: float) -> tuple[int, float]:
-    """Inlier count and RMS (mm) of ``plane`` among the valid grid points ``valid_xyz``."""
-    distance = np.array(plane.as_tuple()[:3], dtype=np.float32) @ valid_xyz + np.float32(plane.d)
-    on_plane = distance.compress(np.abs(distance) < tolerance_mm / 1000.0).astype(np.float64)
-    if len(on_plane) == 0:
-        return 0, math.nan
-    return len(on_plane), math.sqrt(float(on_plane @ on_plane) / len(on_plane)) * 1000.0
-
-
-def _pose_text(candidate: _Candidate) -> str:
-    height, pitch, roll = sensor_pose(candidate.plane())
-    return f"{height:.2f} m below the camera, pitch {pitch:.1f} deg, roll {roll:.1f} deg"
 
 
 def fit_floor(

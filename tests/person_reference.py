@@ -21,11 +21,10 @@ import numpy as np
 from service.core.backproject import ray_factors
 
 # the head rule's arguments and the relabelling of cut domains were not compiled: the service's own
-from service.core.candidates import _points_mm, _relabel_parts, head_rule
+from service.core.candidates import _relabel_parts, head_rule
 from service.core.config import DetectorConfig
-from service.core.floor import floor_axes
 from service.core.frame import FloorPlane, Intrinsics
-from service.core.heads import HeadRule, TopProfile, across_axis, head_columns, top_profile
+from service.core.heads import TopProfile, across_axis, head_columns, top_profile
 from service.core.labelling import DomainStats, Labelling
 
 
