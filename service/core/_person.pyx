@@ -8,7 +8,8 @@ detached head rests on its torso.
 Only the loops live here; the Python modules validate the inputs, allocate the outputs and
 document the rules.  Every kernel gives exactly what the numpy / OpenCV code it replaced gives
 (``heads.top_profile`` and ``heads.head_columns``, ``person_checks.solidity``,
-``person_checks._hidden_below``, ``candidates._contacts_numpy``): the same float32 and float64
+the hidden-edge and head-contact code of ``person_checks`` and ``candidates``, kept as
+``tests/person_reference.py``): the same float32 and float64
 operations in the same order (the build turns floating-point contraction off), the same ties.
 ``tests/test_person_kernel.py`` checks them on random masks and profiles and on every
 candidate domain of the real frames.
@@ -643,7 +644,8 @@ cdef Py_ssize_t pack_label(
 
 
 # --------------------------------------------------------------------------------------------
-# a nearer surface below (person_checks._hidden_below) and a head's torso (candidates)
+# a nearer surface below (person_checks; reference: tests/person_reference._hidden_below)
+# and a head's torso (candidates)
 # --------------------------------------------------------------------------------------------
 
 
@@ -680,7 +682,7 @@ cdef bint hidden_below_of(
     int steps, double nearer_mm, double share, int *lowest, int *pending,
 ) noexcept nogil:
     """Whether, below at least ``share`` of the domain's lowest pixels, a pixel within ``steps``
-    rows reads ``nearer_mm`` nearer (``person_checks._hidden_below``)."""
+    rows reads ``nearer_mm`` nearer (``tests/person_reference._hidden_below``)."""
     cdef Py_ssize_t rows = depth.shape[0], width = x1 - x0 + 1, columns, hidden = 0, j, s, below
     cdef double own
     cdef int other
@@ -866,7 +868,7 @@ def hidden_below(
     const int[:, ::1] labels, const unsigned short[:, ::1] depth, int label,
     Py_ssize_t x0, Py_ssize_t y0, Py_ssize_t x1, Py_ssize_t y1, int steps, double nearer_mm, double share,
 ):
-    """``person_checks._hidden_below`` of domain ``label`` in the box."""
+    """``tests/person_reference._hidden_below`` of domain ``label`` in the box."""
     cdef Py_ssize_t width = x1 - x0 + 1
     cdef bint hidden
     _check_box(x0, y0, x1, y1, labels.shape[0], labels.shape[1])
@@ -1110,7 +1112,7 @@ def head_contacts(
     box columns holding it, the domain met most often (the smallest label of equals; -1 when
     none) and how often.  Below each column's lowest pixel the first pixel within ``gap_px``
     rows of another domain whose depth differs by less than ``step_mm`` is a contact
-    (``candidates._contacts_numpy``)."""
+    (``tests/person_reference.head_contacts``)."""
     cdef Py_ssize_t rows = labels.shape[0], width = x1 - x0 + 1, columns, j, s, below, n = 0
     cdef Py_ssize_t i, k, run, best_run = 0
     cdef int found, torso = -1, value
