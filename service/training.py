@@ -469,7 +469,7 @@ def cross_validate(
 
 # 20 + 20 prototypes and the person-level threshold: measured against 20 + 60, 40 + 40, 30 + 30
 # (depth samples weighted 3) and 10 + 10 with the person checks in the gate, cross-validated by
-# scene and person (docs/detection.md).  With the checks, few non-human domains reach the
+# scene and person (docs/quality.md).  With the checks, few non-human domains reach the
 # classifier, and 20 + 60 prototypes' prior towards non-human cost a third of the people.
 DEFAULT_METHOD = TrainingMethod(
     name="default", human_prototypes=20, non_human_prototypes=20, threshold="persons"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 
 import cv2
 import numpy as np
@@ -250,9 +251,14 @@ def person_checks(
     config: DetectorConfig,
 ) -> dict[int, str]:
     """The candidates (indices into ``labelling.stats``) that fail a check, with the reason:
-    ``"not solid"``, ``"floating"`` or ``"no head"``; the others pass."""
+    ``"not solid"``, ``"floating"``, ``"no head"`` or ``"too deep"``; the others pass."""
     failed: dict[int, str] = {}
-    if not (config.check_solidity is not None or config.check_head or config.check_support_m is not None):
+    if not (
+        config.check_solidity is not None
+        or config.check_head
+        or config.check_support_m is not None
+        or config.check_depth_ratio is not None
+    ):
         return failed
     stats, labels = labelling.stats, labelling.labels
     ku, kv = ray_factors(depth.shape, intrinsics)
@@ -281,6 +287,12 @@ def person_checks(
             profile = top_profile(inside, labelling.height, depth, x0, y0, ku, kv, axis)
             if not head_columns(profile, rule, max_heads=1):
                 failed[index] = "no head"
+                continue
+        if config.check_depth_ratio is not None:
+            whole, cut = config.check_depth_ratio
+            limit = cut if y1 >= view_bottom - config.border_px else whole
+            if depth_ratio(labelling, index, depth, ku, kv, floor) > limit:
+                failed[index] = "too deep"
     return failed
 
 
@@ -377,3 +389,34 @@ def head_contacts(
     contact = found[first, np.arange(len(columns))][has]
     values, counts = np.unique(contact, return_counts=True)
     return len(columns), int(values[np.argmax(counts)]), int(counts.max())
+
+
+# ---- person_checks.depth_ratio, the "too deep" check ----
+
+
+def depth_ratio(labelling, index, depth, ku, kv, floor):
+    """``person_checks.depth_ratio`` in numpy (before ``_person.depth_spread``)."""
+    stats = labelling.stats
+    x0, y0, x1, y1 = (int(v) for v in stats.box[index])
+    step = 2
+    inside = labelling.labels[y0 : y1 + 1 : step, x0 : x1 + 1 : step] == int(stats.domain[index])
+    rows, columns = np.nonzero(inside)
+    rows *= step
+    columns *= step
+    z = depth[y0 + rows, x0 + columns].astype(np.float64)
+    keep = z > 0
+    rows, columns, z = rows[keep], columns[keep], z[keep]
+    height = float(stats.height_m[index])
+    if len(z) < 2 or not height > 0:
+        return math.nan
+    if floor is None:
+        along = np.array([0.0, 0.0, 1.0])
+    else:
+        up = np.array([floor.a, floor.b, floor.c], dtype=np.float64)
+        along = np.cross(up / np.linalg.norm(up), np.asarray(across_axis(floor), dtype=np.float64))
+        along /= np.linalg.norm(along)
+    k_u = np.asarray(ku, dtype=np.float64).reshape(-1)[x0 + columns]
+    k_v = np.asarray(kv, dtype=np.float64).reshape(-1)[y0 + rows]
+    position = (along[0] * k_u + along[1] * k_v + along[2]) * z / 1000.0
+    low, high = np.percentile(position, [5.0, 95.0])
+    return float(high - low) / height

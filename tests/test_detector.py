@@ -291,18 +291,18 @@ def test_nearest_prototype_decides(detector: Detector) -> None:
 @pytest.mark.shared_data
 def test_real_negative_scenes_give_few_humans(detector: Detector, data_root: Path) -> None:
     """The real depth frames without people (PCL, mOSD, TUM, SUN, NYU, the uc3m empty lab): at
-    most the false humans measured when the shipped model was trained (8 on 34 frames, of which
-    2 in the empty lab: its humanoid robot and a chair; see docs/detection.md).
+    most the false humans measured when the shipped model was trained (4 on 34 frames, of which
+    2 in the empty lab: its humanoid robot and a chair; see docs/quality.md).
 
     These scenes are also training negatives of the shipped model; the out-of-sample figures
-    are the cross-validated ones in docs/detection.md.
+    are the cross-validated ones in docs/quality.md.
     """
     from service.datasets import labelled_depth_scenes
 
     scenes = [s for s in labelled_depth_scenes(data_root) if not s.has_people and not s.synthetic]
     assert len(scenes) == 34
     called_human = {s.name: len(detector.detect(s.load()).humans) for s in scenes}
-    assert sum(called_human.values()) <= 8, {k: v for k, v in called_human.items() if v}
+    assert sum(called_human.values()) <= 4, {k: v for k, v in called_human.items() if v}
 
 
 @pytest.mark.shared_data
@@ -310,7 +310,7 @@ def test_annotated_people_are_found(detector: Detector, data_root: Path) -> None
     """The labelled people of the real depth frames (PCL, UvA, uc3m, skeltrack; the partial ones
     are don't care) are a domain called human (IoU >= 0.5): at least the 53 of 59 measured when
     the shipped model was trained (in-sample for the frames it learnt from; the cross-validated
-    figure is in docs/detection.md)."""
+    figure is in docs/quality.md)."""
     from service.datasets import labelled_depth_scenes
 
     found, total = 0, 0

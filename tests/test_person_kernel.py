@@ -103,7 +103,7 @@ def test_the_stages_are_the_numpy_stages_on_every_real_frame(data_root) -> None:
     assert frames >= 80
     # every path was taken: splits, rejoined heads and each reason
     assert seen["split"] > 0 and seen["rejoined"] > 0
-    assert seen["reasons"] == {"not solid", "floating", "no head"}
+    assert seen["reasons"] == {"not solid", "floating", "no head", "too deep"}
 
 
 def scenes() -> dict[str, Frame]:
@@ -430,3 +430,56 @@ def test_merging_domains_is_numpy() -> None:
             new = candidates._merge_stats(new, source, target, in_place=step > 0)
             same_stats(new, old)
         assert new is not stats  # the input's arrays are never changed
+
+
+def numpy_spread(labels, depth, ku, kv, along, label, box, step):
+    """``_person.depth_spread`` in numpy: positions as ``reference.depth_ratio`` computes them."""
+    x0, y0, x1, y1 = box
+    inside = labels[y0 : y1 + 1 : step, x0 : x1 + 1 : step] == label
+    rows, columns = np.nonzero(inside)
+    rows, columns = rows * step, columns * step
+    z = depth[y0 + rows, x0 + columns].astype(np.float64)
+    keep = z > 0
+    rows, columns, z = rows[keep], columns[keep], z[keep]
+    if len(z) < 2:
+        return None, len(z)
+    k_u, k_v = ku.astype(np.float64)[x0 + columns], kv.astype(np.float64)[y0 + rows]
+    position = (along[0] * k_u + along[1] * k_v + along[2]) * z / 1000.0
+    low, high = np.percentile(position, [5.0, 95.0])
+    return (float(low), float(high)), len(z)
+
+
+def test_the_depth_spread_is_numpys_percentiles() -> None:
+    rng = np.random.default_rng(17)
+    ku = ((np.arange(160) - 80.0) / 130.0).astype(np.float32)
+    kv = ((np.arange(120) - 60.0) / 130.0).astype(np.float32)
+    compared = small = 0
+    for trial in range(400):
+        labels, _, depth = labelled_scene(rng)
+        depth[rng.random(depth.shape) < 0.2] = 0
+        if trial % 4 == 0:  # many equal positions: the ties of the selection
+            depth[depth > 0] = 2000
+        along = rng.normal(size=3)
+        along /= np.linalg.norm(along)
+        step = int(rng.integers(1, 4))
+        for label in range(4):
+            rows, cols = np.nonzero(labels == label)
+            if len(rows) == 0:
+                continue
+            box = (int(cols.min()), int(rows.min()), int(cols.max()), int(rows.max()))
+            if trial % 7 == 0:  # a corner of the domain: few or no pixels
+                box = (box[0], box[1], min(box[0] + 1, box[2]), min(box[1] + 1, box[3]))
+            expected, count = numpy_spread(labels, depth, ku, kv, along, label, box, step)
+            low, high, n = _person.depth_spread(labels, depth, ku, kv, *along.tolist(), label, *box, step)
+            assert n == count
+            if expected is None:
+                assert np.isnan(low) and np.isnan(high)
+                small += 1
+            else:
+                assert (low, high) == expected
+                compared += 1
+    assert compared > 500 and small > 0
+    with pytest.raises(ValueError, match="step"):
+        _person.depth_spread(labels, depth, ku, kv, 0.0, 0.0, 1.0, 0, 0, 0, 5, 5, 0)
+    with pytest.raises(ValueError, match="box"):
+        _person.depth_spread(labels, depth, ku, kv, 0.0, 0.0, 1.0, 0, 0, 0, 500, 5, 1)

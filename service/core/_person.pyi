@@ -145,3 +145,18 @@ def merge_into(
     source: int,
     target: int,
 ) -> None: ...
+def depth_spread(
+    labels: np.ndarray,
+    depth: np.ndarray,
+    ku: np.ndarray,
+    kv: np.ndarray,
+    along_x: float,
+    along_y: float,
+    along_z: float,
+    label: int,
+    x0: int,
+    y0: int,
+    x1: int,
+    y1: int,
+    step: int,
+) -> tuple[float, float, int]: ...

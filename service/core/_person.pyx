@@ -38,7 +38,7 @@ from libc.string cimport memcpy, memset
 import numpy as np
 
 # Raised when the kernels or their outputs change, so that heads.py refuses a stale build.
-KERNEL_VERSION = 1
+KERNEL_VERSION = 2
 
 ctypedef unsigned long long word_t
 
@@ -1207,3 +1207,132 @@ def merge_into(
         point_sum[target, i] = point_sum[target, i] + point_sum[source, i]
         point_sum[source, i] = 0.0
     pixel_count[source] = 0
+
+
+# --------------------------------------------------------------------------------------------
+# the depth of a domain along the viewing direction (person_checks.depth_ratio)
+# --------------------------------------------------------------------------------------------
+
+
+cdef void select_orders(double *values, Py_ssize_t low, Py_ssize_t high, const Py_ssize_t *ks,
+                        Py_ssize_t n_ks) noexcept nogil:
+    """Reorder ``values[low..high]`` so that each ``values[k]`` of the ascending ``ks`` (all in
+    ``low..high``) is the ``k``-th smallest of the whole array, every value left of it no larger
+    and every value right of it no smaller: quickselect for several ranks at once (the
+    partitions of the whole array are shared), the median of three as pivot, Hoare's
+    partition."""
+    cdef Py_ssize_t i, j, middle, split
+    cdef double pivot, swap
+    while n_ks > 0 and high > low:
+        middle = low + (high - low) // 2
+        # order values[low], values[middle], values[high]; the median is the pivot
+        if values[middle] < values[low]:
+            swap = values[middle]; values[middle] = values[low]; values[low] = swap
+        if values[high] < values[low]:
+            swap = values[high]; values[high] = values[low]; values[low] = swap
+        if values[high] < values[middle]:
+            swap = values[high]; values[high] = values[middle]; values[middle] = swap
+        pivot = values[middle]
+        i = low
+        j = high
+        while i <= j:
+            while values[i] < pivot:
+                i += 1
+            while values[j] > pivot:
+                j -= 1
+            if i <= j:
+                swap = values[i]; values[i] = values[j]; values[j] = swap
+                i += 1
+                j -= 1
+        # values[low..j] <= pivot <= values[i..high], values[j+1..i-1] == pivot: the ranks in
+        # between are found; the ones at or left of j are in the left part, the rest right
+        split = 0
+        while split < n_ks and ks[split] <= j:
+            split += 1
+        select_orders(values, low, j, ks, split)
+        while split < n_ks and ks[split] < i:
+            split += 1
+        ks += split
+        n_ks -= split
+        low = i
+
+
+cdef double percentile_from(const double *values, Py_ssize_t n, double q) noexcept nogil:
+    """``numpy.percentile(values[:n], 100 q)`` with its default ("linear") method, to the bit,
+    from an array in which the ranks ``floor((n - 1) q)`` and the next are selected
+    (:func:`select_orders`): interpolated as numpy's ``_lerp`` does (from the upper one where
+    the fraction is at least one half)."""
+    cdef double virtual = (n - 1) * q, fraction, below, above, difference
+    cdef Py_ssize_t previous = <Py_ssize_t>virtual
+    if previous > n - 1:
+        previous = n - 1
+    fraction = virtual - previous
+    below = values[previous]
+    above = values[previous + 1] if previous + 1 <= n - 1 else below
+    difference = above - below
+    if fraction >= 0.5:
+        return above - difference * (1.0 - fraction)
+    return below + difference * fraction
+
+
+cdef Py_ssize_t percentile_ranks(Py_ssize_t n, double q, Py_ssize_t *ks) noexcept nogil:
+    """The ranks :func:`percentile_from` reads for ``q``, appended to ``ks``; how many."""
+    cdef Py_ssize_t previous = <Py_ssize_t>((n - 1) * q)
+    if previous > n - 1:
+        previous = n - 1
+    ks[0] = previous
+    if previous + 1 <= n - 1:
+        ks[1] = previous + 1
+        return 2
+    return 1
+
+
+def depth_spread(
+    const int[:, ::1] labels, const unsigned short[:, ::1] depth, const float[::1] ku, const float[::1] kv,
+    double along_x, double along_y, double along_z, int label,
+    Py_ssize_t x0, Py_ssize_t y0, Py_ssize_t x1, Py_ssize_t y1, Py_ssize_t step,
+):
+    """The 5th and 95th percentiles of the positions along ``(along_x, along_y, along_z)`` (m)
+    of domain ``label``'s pixels with a reading on every ``step``-th row and column of its box
+    (counted from the box's corner), and how many there are: ``(low, high, n)``, NaN for both
+    when ``n < 2``.  The position of pixel ``(u, v)`` is ``(ax ku[u] + ay kv[v] + az) z / 1000``
+    in float64, the percentiles numpy's (``tests/person_reference.depth_ratio``)."""
+    cdef Py_ssize_t rows = labels.shape[0], cols = labels.shape[1], u, v, n = 0, capacity
+    cdef Py_ssize_t ks[4]
+    cdef Py_ssize_t n_ks, distinct, i
+    cdef double z, low = NAN, high = NAN
+    _check_box(x0, y0, x1, y1, rows, cols)
+    _check_image("depth", depth, rows, cols)
+    if ku.shape[0] != cols or kv.shape[0] != rows:
+        raise ValueError(f"ku, kv: {ku.shape[0]} and {kv.shape[0]} values, expected {cols} and {rows}")
+    if step < 1:
+        raise ValueError(f"step must be >= 1, got {step}")
+    capacity = ((x1 - x0) // step + 1) * ((y1 - y0) // step + 1)
+    cdef double *positions = <double *>malloc(max(capacity, 1) * sizeof(double))
+    if positions == NULL:
+        raise MemoryError()
+    with nogil:
+        v = y0
+        while v <= y1:
+            u = x0
+            while u <= x1:
+                if labels[v, u] == label and depth[v, u] > 0:
+                    z = <double>depth[v, u]
+                    positions[n] = (along_x * <double>ku[u] + along_y * <double>kv[v] + along_z) * z / 1000.0
+                    n += 1
+                u += step
+            v += step
+        if n >= 2:
+            n_ks = percentile_ranks(n, 0.05, ks)
+            n_ks += percentile_ranks(n, 0.95, ks + n_ks)
+            # ascending and distinct, as select_orders wants them
+            distinct = 1
+            for i in range(1, n_ks):
+                if ks[i] > ks[distinct - 1]:
+                    ks[distinct] = ks[i]
+                    distinct += 1
+            select_orders(positions, 0, n - 1, ks, distinct)
+            low = percentile_from(positions, n, 0.05)
+            high = percentile_from(positions, n, 0.95)
+    free(positions)
+    return low, high, int(n)

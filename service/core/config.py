@@ -80,6 +80,13 @@ class DetectorConfig:
     check_hidden_mm: float = 150.0
     check_hidden_share: float = 0.3
     check_head: bool = True
+    # ... and not too deep for a person (``person_checks.depth_ratio``): the domain's extent along
+    # the horizontal viewing direction (5th to 95th percentile of its points, m) over its height
+    # (along the floor normal; -y without a floor) at most ``check_depth_ratio[0]``, or ``[1]``
+    # for a domain the view cuts at the bottom (taller than what is seen); a person's body is
+    # less than half as deep as it is tall, a chair, a table top or a shelf about as deep as
+    # tall.  None: no check.
+    check_depth_ratio: tuple[float, float] | None = (0.45, 0.85)
     # A domain cut by the image border (within ``border_px``) is larger than what is seen, so
     # its minimum height (cut at the top or bottom) or width (cut at a side) is relaxed to
     # these; None keeps the paper's gate for every domain.  (Paper Fig. 9(c), §6.3: a person
@@ -161,6 +168,11 @@ class DetectorConfig:
             ),
             (self.check_support_m is None or self.check_support_m > 0, "check_support_m must be None or > 0"),
             (
+                self.check_depth_ratio is None
+                or (len(self.check_depth_ratio) == 2 and min(self.check_depth_ratio) > 0),
+                "check_depth_ratio must be None or two ratios > 0 (whole, cut at the bottom)",
+            ),
+            (
                 self.check_hidden_mm > 0 and 0 < self.check_hidden_share <= 1,
                 "need check_hidden_mm > 0 and check_hidden_share in (0, 1]",
             ),
@@ -204,6 +216,7 @@ class DetectorConfig:
             check_solidity=None,
             check_support_m=None,
             check_head=False,
+            check_depth_ratio=None,
             contour="closed",
             normalised_rows=0,
             resample_points=0,

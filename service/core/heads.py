@@ -34,7 +34,7 @@ from .kernels import require_kernel
 
 __all__ = ["HeadRule", "TopProfile", "across_axis", "head_columns", "top_profile"]
 
-_KERNEL_VERSION = 1
+_KERNEL_VERSION = 2
 require_kernel(_person, _KERNEL_VERSION)
 
 

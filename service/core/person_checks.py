@@ -3,7 +3,7 @@
 The paper's gate (§2.1) keeps every domain of a person's size; on real frames most of those are
 clutter.  Three checks a person passes whatever their pose, each measured on the real depth
 frames of ``../shared/data`` (every gated domain of the labelled set, 60 people among 620 domains;
-``docs/detection.md`` has the tables and the command):
+``docs/quality.md`` has the tables and the command):
 
 - **A solid surface** (``check_solidity``): a person is one continuous surface, so their
   domain fills its own morphological closing (``check_closing_px`` square); sensor noise,
@@ -16,6 +16,12 @@ frames of ``../shared/data`` (every gated domain of the labelled set, 60 people 
 - **A head** (``check_head``): a peak of the top profile that is head-wide below its top and
   shoulder-wide lower down (``heads.py``), which front, back and side views, crouching and
   raised arms all show; chairs, cupboards and boxes are flat or wide on top.
+- **Not too deep** (``check_depth_ratio``): a person's body is less than half as deep, along
+  the horizontal viewing direction, as it is tall; a chair seen from its side, a table top or a
+  shelf is about as deep as it is tall.  A domain the view cuts at the bottom is taller than
+  what is seen, so it gets a looser limit.  Measured on the labelled frames (the 53 people the
+  other checks keep): whole people at most 0.40, people cut at the bottom at most 0.51; the
+  false humans it removes 0.49-0.99 (whole) and 0.77-1.07 (cut).
 
 A domain failing a check is set aside like one the size gate drops; the reason is kept
 (``Segmentation.set_aside``) for the evaluation's stage attribution.
@@ -24,6 +30,7 @@ A domain failing a check is set aside like one the size gate drops; the reason i
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -35,10 +42,14 @@ from .frame import FloorPlane, Intrinsics
 from .heads import across_axis
 from .labelling import Labelling
 
-__all__ = ["person_checks", "solidity"]
+__all__ = ["depth_ratio", "person_checks", "solidity"]
 
 # The reasons of the kernel's codes (``_person.check_domains``: 0 passes).
 _REASONS = {1: "not solid", 2: "floating", 3: "no head"}
+_TOO_DEEP = "too deep"
+# The depth ratio is measured on every ``_RATIO_STEP``-th row and column of a domain (its
+# percentiles move by < 0.01 on the labelled frames; a quarter of the cost).
+_RATIO_STEP = 2
 
 
 def solidity(mask: np.ndarray, closing_px: int) -> float:
@@ -66,7 +77,7 @@ def person_checks(
     config: DetectorConfig,
 ) -> dict[int, str]:
     """The candidates (indices into ``labelling.stats``) that fail a check, with the reason:
-    ``"not solid"``, ``"floating"`` or ``"no head"``; the others pass.
+    ``"not solid"``, ``"floating"``, ``"no head"`` or ``"too deep"``; the others pass.
 
     The checks run in that order, each only on the domains that passed the ones before, all
     in one call of the compiled ``_person.check_domains`` (one pass over each domain's box for
@@ -77,7 +88,12 @@ def person_checks(
     (OpenCV's closing ~65 us and the numpy head rule ~0.3 ms per domain).
     """
     failed: dict[int, str] = {}
-    if not (config.check_solidity is not None or config.check_head or config.check_support_m is not None):
+    if not (
+        config.check_solidity is not None
+        or config.check_head
+        or config.check_support_m is not None
+        or config.check_depth_ratio is not None
+    ):
         return failed
     if len(candidates) == 0:
         return failed
@@ -108,4 +124,69 @@ def person_checks(
     for index, reason in zip(candidates.tolist(), reasons.tolist(), strict=True):
         if reason:
             failed[index] = _REASONS[reason]
+    if config.check_depth_ratio is not None:
+        whole, cut = config.check_depth_ratio
+        bottom = labelling.reading_box[3] - config.border_px
+        for index in candidates.tolist():
+            if index in failed:
+                continue
+            limit = cut if int(stats.box[index][3]) >= bottom else whole
+            if depth_ratio(labelling, index, depth, ku, kv, floor) > limit:
+                failed[index] = _TOO_DEEP
+        failed = {index: failed[index] for index in candidates.tolist() if index in failed}  # in order
     return failed
+
+
+def depth_ratio(
+    labelling: Labelling,
+    index: int,
+    depth: np.ndarray,
+    ku: np.ndarray,
+    kv: np.ndarray,
+    floor: FloorPlane | None,
+) -> float:
+    """Domain ``index``'s extent along the horizontal viewing direction (the floor normal
+    crossed with the across axis; the camera's z without a floor), 5th to 95th percentile of its
+    points (every ``_RATIO_STEP``-th row and column), over its height (along the floor normal,
+    as the size gate measures it); nan for a domain without height.
+
+    The positions and their percentiles come from the compiled ``_person.depth_spread`` (one
+    pass over the box and one selection of the four ranks the percentiles read, 30-70 us for a
+    person's domain; the numpy version it
+    replaced, ~0.45 ms a frame, is its reference in ``tests/person_reference.py``).
+    """
+    stats = labelling.stats
+    x0, y0, x1, y1 = stats.box[index].tolist()
+    height = float(stats.height_m[index])
+    along = _viewing_axis(floor)
+    low, high, count = _person.depth_spread(
+        labelling.labels,
+        np.ascontiguousarray(depth),
+        np.ascontiguousarray(ku, dtype=np.float32).reshape(-1),
+        np.ascontiguousarray(kv, dtype=np.float32).reshape(-1),
+        along[0],
+        along[1],
+        along[2],
+        int(stats.domain[index]),
+        x0,
+        y0,
+        x1,
+        y1,
+        _RATIO_STEP,
+    )
+    if count < 2 or not height > 0:
+        return math.nan
+    return float(high - low) / height
+
+
+@lru_cache(maxsize=8)
+def _viewing_axis(floor: FloorPlane | None) -> tuple[float, float, float]:
+    """The horizontal viewing direction: the floor's unit normal crossed with the across axis,
+    normalised (float64); the camera's z without a floor.  Cached like ``heads.across_axis``
+    (numpy's cross product of two 3-vectors costs ~80 us)."""
+    if floor is None:
+        return (0.0, 0.0, 1.0)
+    up = np.array([floor.a, floor.b, floor.c], dtype=np.float64)
+    along = np.cross(up / np.linalg.norm(up), np.asarray(across_axis(floor), dtype=np.float64))
+    along /= np.linalg.norm(along)
+    return (float(along[0]), float(along[1]), float(along[2]))
