@@ -233,3 +233,51 @@ def test_the_paper_runs_no_check() -> None:
     frame = scene.frame(noise_mm=1.0, with_floor=True)
     seg = segment_frame(frame, DetectorConfig.paper())
     assert not seg.set_aside and len(seg.gated) == 1
+
+
+# --------------------------------------------------------------------------------------------
+# too deep
+# --------------------------------------------------------------------------------------------
+
+
+def shelf(scene: Scene, x_m: float, z_m: float, *, depth_m: float = 1.0, height_m: float = 1.0) -> None:
+    """A shelf seen at an angle: 2 cm strips stepping 2 cm back and 1 cm across, ``depth_m``
+    deep along the view from ``z_m``, standing on the floor (every strip within 50 mm of the
+    next, so one domain)."""
+    steps = round(depth_m / 0.02)
+    for i in range(steps):
+        scene.slab((x_m + 0.01 * i, x_m + 0.01 * i + 0.012), height_m, 0.0, z_m + 0.02 * i)
+
+
+def domain_under(seg, mask: np.ndarray) -> int:  # type: ignore[no-untyped-def]
+    labels = seg.labelling.labels[mask & (seg.labelling.labels >= 0)]
+    label = int(np.bincount(labels).argmax())
+    return int(np.flatnonzero(seg.labelling.stats.domain == label)[0])
+
+
+def test_a_shelf_is_too_deep_and_a_person_is_not() -> None:
+    from service.core.backproject import ray_factors
+    from service.core.person_checks import depth_ratio
+
+    scene = Scene(camera_height_m=1.0, wall_m=6.0)
+    scene.person(-0.7, 2.5)
+    shelf(scene, 0.3, 2.2)
+    frame = scene.frame(with_floor=True)
+    person = scene.mask_of(lambda s: s.person(-0.7, 2.5))
+    the_shelf = scene.mask_of(lambda s: shelf(s, 0.3, 2.2))
+    # without the head check the shelf passes every other check; the depth check sets it aside
+    config = DEFAULT.with_changes(check_head=False)
+    seg = segment_frame(frame, config)
+    ku, kv = ray_factors(frame.shape, frame.intrinsics)
+    floor = choose_floor(frame, config).plane
+    person_index, shelf_index = domain_under(seg, person), domain_under(seg, the_shelf)
+    assert depth_ratio(seg.labelling, person_index, frame.depth, ku, kv, floor) < 0.1  # a flat slab
+    assert 0.8 < depth_ratio(seg.labelling, shelf_index, frame.depth, ku, kv, floor) < 1.1
+    assert seg.set_aside.get(shelf_index) == "too deep"
+    assert person_index in seg.gated.tolist()
+    # the check off, the shelf passes
+    unchecked = segment_frame(frame, config.with_changes(check_depth_ratio=None))
+    assert shelf_index in unchecked.gated.tolist() and shelf_index not in unchecked.set_aside
+    # cut at the bottom by the view, the looser limit holds: the same shelf, limits (0.45, 1.5)
+    loose = segment_frame(frame, config.with_changes(check_depth_ratio=(0.45, 1.5)))
+    assert loose.set_aside.get(shelf_index) == "too deep"  # it stands on the floor in view: whole
