@@ -1,7 +1,7 @@
 """Physical checks of a person candidate, after the size gate (the default pipeline).
 
 The paper's gate (§2.1) keeps every domain of a person's size; on real frames most of those are
-clutter.  Three checks a person passes whatever their pose, each measured on the real depth
+clutter.  Four checks a person passes whatever their pose, each measured on the real depth
 frames of ``../shared/data`` (every gated domain of the labelled set, 60 people among 620 domains;
 ``docs/quality.md`` has the tables and the command):
 
