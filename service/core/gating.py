@@ -15,13 +15,12 @@ from . import _person
 from .config import DetectorConfig
 from .labelling import DomainStats
 
+__all__ = ["gate_reasons", "size_gate"]
+
 
 def _as(array: np.ndarray, dtype: type) -> np.ndarray:
     """``array`` in ``dtype`` (no copy when it is already: the labelling's statistics)."""
     return array if array.dtype == dtype else array.astype(dtype)
-
-
-__all__ = ["gate_reasons", "size_gate"]
 
 
 def size_gate(stats: DomainStats, config: DetectorConfig, view_box: tuple[int, int, int, int]) -> np.ndarray:
