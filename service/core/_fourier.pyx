@@ -24,51 +24,12 @@ The build turns off floating-point contraction (``setup.py``), so no multiply-ad
 
 from libc.math cimport rint
 from libc.stdlib cimport free, malloc
+from service.core._sums cimport pairwise_sum
 
 import numpy as np
 
 # Raised when the kernel or its output changes, so that fourier.py refuses a stale build.
 KERNEL_VERSION = 1
-
-
-cdef double pairwise_sum(const double *a, Py_ssize_t n) noexcept nogil:
-    """numpy's ``pairwise_sum`` for float64 (``loops_utils.h.src``), contiguous input."""
-    cdef double r0, r1, r2, r3, r4, r5, r6, r7, res
-    cdef Py_ssize_t i, n2
-    if n < 8:
-        res = -0.0
-        for i in range(n):
-            res += a[i]
-        return res
-    elif n <= 128:
-        r0 = a[0]
-        r1 = a[1]
-        r2 = a[2]
-        r3 = a[3]
-        r4 = a[4]
-        r5 = a[5]
-        r6 = a[6]
-        r7 = a[7]
-        i = 8
-        while i < n - (n % 8):
-            r0 += a[i + 0]
-            r1 += a[i + 1]
-            r2 += a[i + 2]
-            r3 += a[i + 3]
-            r4 += a[i + 4]
-            r5 += a[i + 5]
-            r6 += a[i + 6]
-            r7 += a[i + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[i]
-            i += 1
-        return res
-    else:
-        n2 = n // 2
-        n2 -= n2 % 8
-        return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2)
 
 
 cdef void interpolate(
