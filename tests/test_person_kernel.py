@@ -399,7 +399,7 @@ def test_the_selections_on_the_statistics_are_numpy() -> None:
         )
         # the split's candidates: the reference's stop at its candidate list when no label matches
         got = _person.split_candidates(
-            *candidates._stats_arrays(stats), stats.point_sum, intrinsics.fx, intrinsics.fy,
+            *stats.kernel_arrays(), stats.point_sum, intrinsics.fx, intrinsics.fy,
             config.min_pixels, 2 * config.split_min_person_area_m2, config.shoulder_drop_m,
             config.max_height_m, max(config.split_min_width_m, 2 * config.shoulder_width_m),
             config.split_max_width_m,

@@ -33,7 +33,7 @@ from .config import DetectorConfig
 from .floor import floor_axes
 from .frame import FloorPlane, Intrinsics
 from .heads import HeadRule, across_axis
-from .labelling import DomainStats, Labelling
+from .labelling import DomainStats, Labelling, in_dtype
 
 __all__ = ["head_rule", "head_rule_args", "person_candidates", "rejoin_heads", "split_people"]
 
@@ -113,33 +113,13 @@ def _head_sized(stats: DomainStats, config: DetectorConfig) -> np.ndarray:
     times that in the pipeline, where the labelling has just evicted the interpreter's caches."""
     (h_low, h_high), (w_low, w_high) = config.rejoin_head_height_m, config.rejoin_head_width_m
     return _person.head_sized(
-        *_stats_arrays(stats),
+        *stats.kernel_arrays(),
         int(config.rejoin_min_pixels),
         float(h_low),
         float(h_high),
         float(w_low),
         float(w_high),
     )
-
-
-def _stats_arrays(
-    stats: DomainStats,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``pixel_count``, ``box``, ``height_min``, ``height_max``, ``width_min``, ``width_max``
-    as the kernels take them: int64 and float64 (the labelling's dtypes: no copy; the
-    kernels read strided arrays, such as the extents' columns of one ``(n, 4)`` array)."""
-    return (
-        _as(stats.pixel_count, np.int64),
-        _as(stats.box, np.int64),
-        _as(stats.height_min, np.float64),
-        _as(stats.height_max, np.float64),
-        _as(stats.width_min, np.float64),
-        _as(stats.width_max, np.float64),
-    )
-
-
-def _as(array: np.ndarray, dtype: type) -> np.ndarray:
-    return array if array.dtype == dtype else array.astype(dtype)
 
 
 def _merge_stats(stats: DomainStats, source: int, target: int, *, in_place: bool = False) -> DomainStats:
@@ -201,8 +181,8 @@ def split_people(
     # area: pixels times the pixel's footprint at the domain's mean depth (m^2); one person's
     # head and shoulders cover at least ~0.25 m^2.  One compiled pass over the statistics.
     candidates = _person.split_candidates(
-        *_stats_arrays(stats),
-        _as(stats.point_sum, np.float64),
+        *stats.kernel_arrays(),
+        in_dtype(stats.point_sum, np.float64),
         float(intrinsics.fx),
         float(intrinsics.fy),
         int(config.min_pixels),
@@ -224,7 +204,7 @@ def split_people(
         kv.reshape(-1),
         across_axis(floor),
         candidates,
-        _as(stats.box, np.int64),
+        in_dtype(stats.box, np.int64),
         head_rule_args(config),
         config.split_max_people,
         float(config.split_valley_drop_m),

@@ -18,11 +18,6 @@ from .labelling import DomainStats
 __all__ = ["gate_reasons", "size_gate"]
 
 
-def _as(array: np.ndarray, dtype: type) -> np.ndarray:
-    """``array`` in ``dtype`` (no copy when it is already: the labelling's statistics)."""
-    return array if array.dtype == dtype else array.astype(dtype)
-
-
 def size_gate(stats: DomainStats, config: DetectorConfig, view_box: tuple[int, int, int, int]) -> np.ndarray:
     """Indices into ``stats`` of the domains whose size may be a person's (§2.1), largest first
     (ties in the order of ``stats``).
@@ -42,12 +37,7 @@ def size_gate(stats: DomainStats, config: DetectorConfig, view_box: tuple[int, i
     cut_width = config.min_width_when_cut_m
     view_x0, view_y0, view_x1, view_y1 = view_box
     return _person.size_gate(
-        _as(stats.pixel_count, np.int64),
-        _as(stats.box, np.int64),
-        _as(stats.height_min, np.float64),
-        _as(stats.height_max, np.float64),
-        _as(stats.width_min, np.float64),
-        _as(stats.width_max, np.float64),
+        *stats.kernel_arrays(),
         view_x0,
         view_y0,
         view_x1,

@@ -30,10 +30,15 @@ from .floor import floor_axes
 from .frame import FloorPlane, Intrinsics
 from .kernels import require_kernel
 
-__all__ = ["DomainStats", "Labelling", "label_domains"]
+__all__ = ["DomainStats", "Labelling", "in_dtype", "label_domains"]
 
 _KERNEL_VERSION = 5
 require_kernel(_segment, _KERNEL_VERSION)
+
+
+def in_dtype(array: np.ndarray, dtype: type) -> np.ndarray:
+    """``array`` in ``dtype``, the array itself when it already is (what the kernels take)."""
+    return array if array.dtype == dtype else array.astype(dtype)
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +70,20 @@ class DomainStats:
     @property
     def width_m(self) -> np.ndarray:
         return (self.width_max - self.width_min) / 1000.0
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``pixel_count``, ``box``, ``height_min``, ``height_max``, ``width_min``, ``width_max``
+        as the compiled selections of ``_person.pyx`` take them: int64 and float64 (the
+        labelling's own dtypes, so no copy; the kernels read strided arrays, such as the
+        extents' columns of one ``(n, 4)`` array)."""
+        return (
+            in_dtype(self.pixel_count, np.int64),
+            in_dtype(self.box, np.int64),
+            in_dtype(self.height_min, np.float64),
+            in_dtype(self.height_max, np.float64),
+            in_dtype(self.width_min, np.float64),
+            in_dtype(self.width_max, np.float64),
+        )
 
     def subset(self, index: np.ndarray) -> DomainStats:
         """The measurements of ``index`` (positions into these arrays), in that order."""

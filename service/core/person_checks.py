@@ -36,11 +36,11 @@ import numpy as np
 
 from . import _person
 from .backproject import ray_factors
-from .candidates import _as, head_rule_args
+from .candidates import head_rule_args
 from .config import DetectorConfig
 from .frame import FloorPlane, Intrinsics
 from .heads import across_axis
-from .labelling import Labelling
+from .labelling import Labelling, in_dtype
 
 __all__ = ["depth_ratio", "person_checks", "solidity"]
 
@@ -108,9 +108,9 @@ def person_checks(
         kv.reshape(-1),
         across_axis(floor),
         np.ascontiguousarray(candidates, dtype=np.int64),
-        _as(stats.domain, np.int64),
-        _as(stats.box, np.int64),
-        _as(stats.height_min, np.float64),
+        in_dtype(stats.domain, np.int64),
+        in_dtype(stats.box, np.int64),
+        in_dtype(stats.height_min, np.float64),
         1000.0 * config.check_support_m if floating else math.nan,  # type: ignore[operator]
         labelling.reading_box[3] - config.border_px,
         -1.0 if config.check_solidity is None else float(config.check_solidity),
