@@ -166,30 +166,7 @@ def run_detection(
     used is folded into the robot's track.  See the module docstring.
     """
     now = time.monotonic()
-    prior = None if floors is None else floors.prior(robot, now)
-    outcome = _run_detection(
-        source, robot, detector=detector, recent=recent, processes=processes, max_bytes=max_bytes,
-        max_pixels=max_pixels, overlay=overlay, floor_prior=prior,
-    )  # fmt: skip
-    if floors is not None and outcome.floor is not None:
-        plane, used = outcome.floor
-        fit = FloorFit(None if plane is None else FloorPlane(*plane), used, 0, math.nan, "detected")  # type: ignore[arg-type]
-        floors.update(robot, fit, now)
-    return outcome
-
-
-def _run_detection(
-    source: bytes | Callable[[], Frame],
-    robot: str,
-    *,
-    detector: Any,
-    recent: RecentFrames | None,
-    processes: DetectionProcesses | None,
-    max_bytes: int,
-    max_pixels: int,
-    overlay: bool,
-    floor_prior: FloorPlane | None,
-) -> Outcome:
+    floor_prior = None if floors is None else floors.prior(robot, now)
     if processes is not None:
         if isinstance(source, bytes | bytearray | memoryview):
             data, decode_ms, limit = bytes(source), 0.0, max_bytes
@@ -205,24 +182,29 @@ def _run_detection(
             recent.put(_cached_entry(robot, cached))
         if decode_ms:
             outcome = dataclasses.replace(outcome, decode_ms=outcome.decode_ms + decode_ms)
-        return outcome
-    start = time.perf_counter()
-    if isinstance(source, bytes | bytearray | memoryview):
-        frame = decode_wire(bytes(source), max_bytes=max_bytes, max_pixels=max_pixels)
     else:
-        frame = source()
-    decode_ms = (time.perf_counter() - start) * 1000.0
-    try:
-        if recent is not None and frame.frame_id:
-            analysis = detector.detect_kept(frame, floor_prior=floor_prior)
-            recent.keep(robot, frame, analysis)
-            detection = analysis.detection
+        start = time.perf_counter()
+        if isinstance(source, bytes | bytearray | memoryview):
+            frame = decode_wire(bytes(source), max_bytes=max_bytes, max_pixels=max_pixels)
         else:
-            detection = detector.detect(frame, floor_prior=floor_prior)
-    except FrameError as exc:
-        exc.frame_id = frame.frame_id  # type: ignore[attr-defined]
-        raise
-    return _outcome(detection, frame, decode_ms, overlay)
+            frame = source()
+        decode_ms = (time.perf_counter() - start) * 1000.0
+        try:
+            if recent is not None and frame.frame_id:
+                analysis = detector.detect_kept(frame, floor_prior=floor_prior)
+                recent.keep(robot, frame, analysis)
+                detection = analysis.detection
+            else:
+                detection = detector.detect(frame, floor_prior=floor_prior)
+        except FrameError as exc:
+            exc.frame_id = frame.frame_id  # type: ignore[attr-defined]
+            raise
+        outcome = _outcome(detection, frame, decode_ms, overlay)
+    if floors is not None and outcome.floor is not None:
+        plane, used = outcome.floor
+        fit = FloorFit(None if plane is None else FloorPlane(*plane), used, 0, math.nan, "detected")  # type: ignore[arg-type]
+        floors.update(robot, fit, now)
+    return outcome
 
 
 def _frame_wire(frame: Frame) -> bytes:
