@@ -38,7 +38,9 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "bench"))
 
+from bench_core import reference_workload  # noqa: E402  the same yardstick as the core bench
 from test_floor_fit import (  # noqa: E402
     KINECT,
     POSES,
@@ -56,22 +58,6 @@ from service.core.floor_fit import FloorFitSettings, fit_floor, plane_angle_deg,
 from service.core.frame import FloorPlane, Intrinsics  # noqa: E402
 
 STRESS_MOVES = [(0.0, 20.0, 0.0), (0.0, -10.0, 0.0), (0.4, 15.0, 5.0), (0.2, 25.0, 10.0), (0.5, 0.0, 12.0)]
-
-
-def reference_workload() -> Callable[[], object]:
-    """bench/bench_core.py's yardstick: float32 arithmetic on a 640x480 image, a sort, a gather."""
-    rng = np.random.default_rng(0)
-    image = rng.random((480, 640), dtype=np.float32)
-    order = rng.permutation(image.size)
-
-    def work() -> object:
-        a = image[:, 1:] - image[:, :-1]
-        b = a * a
-        b += a
-        keep = b < 0.25
-        return np.sort(image.reshape(-1)[order[:50_000]]), np.flatnonzero(keep).size
-
-    return work
 
 
 def timed(call: Callable[[], object], runs: int) -> tuple[float, float, float]:
