@@ -657,6 +657,26 @@ cdef _check_rows(str name, object shape, Py_ssize_t stride, Py_ssize_t itemsize,
         raise ValueError(f"{name}: shape {shape}, expected {expected}")
 
 
+cdef inline void grow_box(
+    const unsigned char *row, Py_ssize_t r, Py_ssize_t cols,
+    Py_ssize_t *top, Py_ssize_t *bottom, Py_ssize_t *left, Py_ssize_t *right,
+) noexcept nogil:
+    """Grow the box ``top, bottom, left, right`` by row ``r``, which holds a non-zero pixel."""
+    cdef Py_ssize_t c = 0
+    if top[0] < 0:
+        top[0] = r
+    bottom[0] = r
+    while row[c] == 0:
+        c += 1
+    if c < left[0]:
+        left[0] = c
+    c = cols - 1
+    while row[c] == 0:
+        c -= 1
+    if c > right[0]:
+        right[0] = c
+
+
 def label_upper_pass(
     const int[:, :] labels,
     const real[:, :] height,
@@ -699,19 +719,7 @@ def label_upper_pass(
                 upper_row[c] = level * above
                 seen |= above
             if seen:
-                if top < 0:
-                    top = r
-                bottom = r
-                c = 0
-                while upper_row[c] == 0:
-                    c += 1
-                if c < left:
-                    left = c
-                c = cols - 1
-                while upper_row[c] == 0:
-                    c -= 1
-                if c > right:
-                    right = c
+                grow_box(upper_row, r, cols, &top, &bottom, &left, &right)
     if top < 0:
         return 0, 0, 0, 0
     return int(left), int(top), int(right - left + 1), int(bottom - top + 1)
@@ -750,19 +758,7 @@ def mask_upper_pass(
                 upper_row[c] = level * above
                 seen |= above
             if seen:
-                if top < 0:
-                    top = r
-                bottom = r
-                c = 0
-                while upper_row[c] == 0:
-                    c += 1
-                if c < left:
-                    left = c
-                c = cols - 1
-                while upper_row[c] == 0:
-                    c -= 1
-                if c > right:
-                    right = c
+                grow_box(upper_row, r, cols, &top, &bottom, &left, &right)
     if top < 0:
         return 0, 0, 0, 0
     return int(left), int(top), int(right - left + 1), int(bottom - top + 1)
