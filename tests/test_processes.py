@@ -34,7 +34,8 @@ from service.frames import frame_from_upload, frame_to_wire
 from service.processes import run_detection
 from service.recent import RecentFrames
 from service.settings import Settings
-from service.targets import _cached_histogram, pennfudan_person_pixels
+from service.targets import pennfudan_person_pixels
+from service.targets.references import cached_histogram
 
 zenoh = pytest.importorskip("zenoh")
 from client.zenoh_sender import zenoh_config  # noqa: E402
@@ -293,7 +294,7 @@ def test_the_recent_frames_get_the_histograms_enrolment_would_compute(state: Any
         if x.is_human:
             assert x.crop is None  # 13 floats cross the pipe, not the colour box
             np.testing.assert_array_equal(
-                _cached_histogram(state.detector, x), _cached_histogram(state.detector, y)
+                cached_histogram(state.detector, x), cached_histogram(state.detector, y)
             )
     assert a.nbytes < b.nbytes
 

@@ -277,7 +277,7 @@ def test_a_failed_write_leaves_the_previous_profile(
     def fail(*args: Any, **kwargs: Any) -> None:
         raise OSError("disk full")
 
-    monkeypatch.setattr("service.targets.save_model", fail)
+    monkeypatch.setattr("service.targets.registry.save_model", fail)
     with pytest.raises(OSError, match="disk full"):
         registry.enrol("white", [Example(frame, person_mask)], threshold=0.9)
     assert registry.detector is current and (models_dir / "targets" / "white.json").read_bytes() == before

@@ -1,0 +1,54 @@
+"""Rebuild the generic negatives: ``python -m service.targets build-negatives``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import service.targets
+from service.targets.negatives import _REPO_MODELS, GENERIC_NEGATIVES_FILE, build_generic_negatives
+
+
+def _write_json_atomic(data: Any, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(json.dumps(data, indent=1) + "\n")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m service.targets",
+        description=service.targets.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    build = commands.add_parser(
+        "build-negatives", help="rebuild models/generic_negatives.json from PennFudan"
+    )
+    build.add_argument("--data", help="data directory (default: $FCM_PEOPLE_DATA or ../shared/data)")
+    build.add_argument("--prefix", default="FudanPed", help="image name prefix to take persons from")
+    build.add_argument("--out", default=str(_REPO_MODELS / GENERIC_NEGATIVES_FILE))
+    args = parser.parse_args(argv)
+    from service.datasets import data_root
+
+    data = data_root(args.data)
+    negatives = build_generic_negatives(data, prefix=args.prefix)
+    _write_json_atomic(negatives, Path(args.out))
+    print(f"wrote {len(negatives['ids'])} histograms to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
