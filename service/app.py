@@ -124,7 +124,7 @@ def _start_zenoh(state: ServiceState) -> Any:
         if exc.name != "service.zenoh_front":
             raise
         raise RuntimeError(
-            "the Zenoh front end (service/zenoh_front.py) is not installed; run with --no-zenoh "
+            "the Zenoh front end (service/zenoh_front/) is not installed; run with --no-zenoh "
             "(FCM_PEOPLE_ZENOH_ENABLED=false) for HTTP only"
         ) from None
     assert state.detector is not None

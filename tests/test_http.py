@@ -18,7 +18,8 @@ from servers import ServeProcess, ThreadServer
 
 from client.wire import encode_frame
 from service import cli
-from service.api.pool import DetectionPool, PoolBusy
+from service.api.pool import DetectionPool
+from service.errors import ServiceFault
 from service.app import create_app
 from service.core.io import estimate_intrinsics, frame_from_pcd, read_color_image, read_depth_image, read_pcd
 from service.settings import Settings
@@ -444,7 +445,7 @@ def test_pool_bounds_places() -> None:
     async def scenario() -> None:
         pool = DetectionPool(1, 2)
         async with pool.place(), pool.place():
-            with pytest.raises(PoolBusy):
+            with pytest.raises(ServiceFault):
                 async with pool.place():
                     pass
         assert pool.inflight == 0

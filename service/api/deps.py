@@ -7,9 +7,9 @@ from typing import Annotated
 from fastapi import Depends, Request
 
 from service.core.detector import Detector
+from service.errors import ErrorCode, ServiceFault
 from service.targets import TargetRegistry
 
-from .errors import ApiError
 from .state import ServiceState
 
 __all__ = ["ReadyDetector", "ReadyTargets", "State"]
@@ -25,7 +25,7 @@ State = Annotated[ServiceState, Depends(get_state)]
 
 def get_detector(state: State) -> Detector:
     if state.detector is None:
-        raise ApiError(503, "not_ready", f"not ready: {state.not_ready_reason}", headers={"Retry-After": "1"})
+        raise ServiceFault(ErrorCode.NOT_READY, f"not ready: {state.not_ready_reason}")
     return state.detector
 
 
@@ -34,7 +34,7 @@ ReadyDetector = Annotated[Detector, Depends(get_detector)]
 
 def get_targets(state: State) -> TargetRegistry:
     if state.detector is None or state.targets is None:
-        raise ApiError(503, "not_ready", f"not ready: {state.not_ready_reason}", headers={"Retry-After": "1"})
+        raise ServiceFault(ErrorCode.NOT_READY, f"not ready: {state.not_ready_reason}")
     registry: TargetRegistry = state.targets
     return registry
 

@@ -29,13 +29,13 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.core.frame import Frame, FrameError
-from service.frames import FrameTooLarge, frame_from_upload
-from service.processes import WorkerFailed, run_detection
+from service.errors import ErrorCode, ServiceFault, fault_of
+from service.frames import frame_from_upload
+from service.processes import run_detection
 from service.recent import RecentFrames
 
 from .deps import ReadyDetector, State
-from .errors import ApiError, error_responses
-from .pool import PoolBusy
+from .errors import error_responses
 from .schemas import DetectResponse
 from .state import ServiceState
 
@@ -123,18 +123,17 @@ def _media_type(request: Request) -> str:
     media = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
     if media not in (MULTIPART, OCTET_STREAM):
         found = media or "no Content-Type"
-        raise ApiError(
-            415,
-            "unsupported_media_type",
+        raise ServiceFault(
+            ErrorCode.UNSUPPORTED_MEDIA_TYPE,
             f"expected {MULTIPART} (files depth, color; fields intrinsics, ...) or {OCTET_STREAM} "
             f"(a wire frame), found {found}",
         )
     return media
 
 
-def _too_large(what: str, size: int | str, limit: int) -> ApiError:
-    return ApiError(
-        413, "payload_too_large", f"{what} of {size} bytes is more than the limit of {limit} bytes"
+def _too_large(what: str, size: int | str, limit: int) -> ServiceFault:
+    return ServiceFault(
+        ErrorCode.PAYLOAD_TOO_LARGE, f"{what} of {size} bytes is more than the limit of {limit} bytes"
     )
 
 
@@ -142,7 +141,9 @@ async def _read_body(request: Request, limit: int, timeout_s: float) -> bytes:
     declared = request.headers.get("content-length")
     if declared is not None:
         if not declared.strip().isdigit():
-            raise ApiError(400, "bad_request", f"Content-Length must be a number of bytes, got {declared!r}")
+            raise ServiceFault(
+                ErrorCode.BAD_REQUEST, f"Content-Length must be a number of bytes, got {declared!r}"
+            )
         if int(declared) > limit:
             raise _too_large("body", int(declared), limit)
     chunks: list[bytes] = []
@@ -155,8 +156,8 @@ async def _read_body(request: Request, limit: int, timeout_s: float) -> bytes:
                     raise _too_large("body", f"more than {limit}", limit)
                 chunks.append(chunk)
     except TimeoutError:
-        raise ApiError(
-            408, "request_timeout", f"the body did not arrive within {timeout_s} s ({total} bytes read)"
+        raise ServiceFault(
+            ErrorCode.REQUEST_TIMEOUT, f"the body did not arrive within {timeout_s} s ({total} bytes read)"
         ) from None
     return b"".join(chunks)
 
@@ -172,7 +173,7 @@ async def _read_form(request: Request, body: bytes) -> dict[str, Any]:
             max_files=len(FILE_FIELDS), max_fields=len(TEXT_FIELDS)
         )
     except StarletteHTTPException as exc:  # malformed multipart, too many parts
-        raise ApiError(400, "bad_request", f"multipart body: {exc.detail}") from None
+        raise ServiceFault(ErrorCode.BAD_REQUEST, f"multipart body: {exc.detail}") from None
     try:
         unknown = sorted(set(form.keys()) - set(FILE_FIELDS) - set(TEXT_FIELDS))
         if unknown:
@@ -257,20 +258,19 @@ async def detect(
                     )
                 finally:
                     metrics.inflight(ROBOT, -1)
-        except PoolBusy as exc:
+        except Exception as exc:
+            fault = fault_of(exc, frame_id)
+            if fault is None:
+                raise
+            if fault.code is ErrorCode.INTERNAL:
+                log.error("detect failed: %s", exc)
+            raise fault from None
+    except ServiceFault as fault:
+        if fault.code is ErrorCode.BUSY:  # a busy refusal is counted as a drop
             metrics.frame_dropped(ROBOT)
-            raise ApiError(503, "busy", f"busy: {exc}; retry shortly", headers={"Retry-After": "1"}) from None
-        except FrameTooLarge as exc:
-            raise ApiError(413, "payload_too_large", str(exc), frame_id=frame_id) from None
-        except FrameError as exc:
-            raise ApiError(400, "bad_frame", str(exc), frame_id=frame_id) from None
-        except WorkerFailed as exc:
-            log.error("detect failed: %s", exc)
-            raise ApiError(500, "internal", f"internal error: {exc}", frame_id=frame_id) from None
-    except ApiError as exc:
-        if exc.code != "busy":  # a busy refusal is counted as a drop
-            metrics.error(ROBOT, exc.code)
-        log.info("detect refused: %s %s", exc.status, exc.message, extra={"code": exc.code})
+        else:
+            metrics.error(ROBOT, fault.code)
+        log.info("detect refused: %s %s", fault.status, fault.message, extra={"code": fault.code})
         raise
     metrics.result_published(ROBOT, {**outcome.timings, "decode_ms": outcome.decode_ms})
     log.debug(

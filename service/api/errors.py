@@ -5,14 +5,16 @@ Every error answer, whatever raised it, is ``application/json``::
     {"error": {"code": "bad_frame", "message": "depth: expected 16-bit ..."}, "frame_id": null}
 
 the same payload the Zenoh front end publishes (:func:`client.wire.error_payload`).  ``code`` is
-one of :data:`CODES` (stable, for programs); ``message`` says what was wrong and what was
-expected (for people).
+a :class:`client.errors.ErrorCode` (stable, for programs), whose ``http_status`` is the status;
+``message`` says what was wrong and what was expected (for people).  Retryable codes (``busy``,
+``not_ready``) carry ``Retry-After``.
 
 Exceptions::
 
-    ApiError                 raised by the routers: status, code, message (+ headers)
+    ServiceFault             raised by the routers and the pool: code, message (+ headers)
     HTTPException            Starlette's (404, 405, malformed multipart): code from the status
     RequestValidationError   FastAPI's (query parameters): 422 validation_error
+    FrameError, EnrolmentError   a stage's own exception: its code (service.errors.fault_of)
     Exception                anything else: 500 internal, logged with its traceback
 """
 
@@ -28,23 +30,13 @@ from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from client.wire import error_payload
+from service.core.frame import FrameError
+from service.errors import ErrorCode, ServiceFault, fault_of
+from service.targets import EnrolmentError
 
-__all__ = ["CODES", "ApiError", "ErrorBody", "ErrorResponse", "error_responses", "install_handlers"]
+__all__ = ["ErrorBody", "ErrorResponse", "error_responses", "install_handlers"]
 
 log = logging.getLogger("service.http")
-
-CODES = {
-    400: "bad_request",
-    404: "not_found",
-    405: "method_not_allowed",
-    408: "request_timeout",
-    409: "conflict",
-    413: "payload_too_large",
-    415: "unsupported_media_type",
-    422: "validation_error",
-    500: "internal",
-    503: "busy",
-}
 
 _DESCRIPTIONS = {
     400: "The frame or a form field is malformed (code bad_frame or bad_request); the message says how.",
@@ -73,30 +65,13 @@ class ErrorResponse(BaseModel):
     frame_id: str | None = Field(None, description="the frame's id when it was read before the error")
 
 
-class ApiError(Exception):
-    """An error answer: HTTP ``status``, ``code`` (see :data:`CODES`) and a ``message``."""
-
-    def __init__(
-        self,
-        status: int,
-        code: str,
-        message: str,
-        *,
-        frame_id: str | None = None,
-        headers: dict[str, str] | None = None,
-    ) -> None:
-        super().__init__(message)
-        self.status = status
-        self.code = code
-        self.message = message
-        self.frame_id = frame_id
-        self.headers = headers
-
-
 def error_response(
-    status: int, code: str, message: str, frame_id: str | None = None, headers: dict[str, str] | None = None
+    code: ErrorCode, message: str, frame_id: str | None = None, headers: dict[str, str] | None = None
 ) -> JSONResponse:
-    return JSONResponse(error_payload(code, message, frame_id), status_code=status, headers=headers)
+    """The JSON error answer of ``code``, with its status (and ``Retry-After`` when retryable)."""
+    if code.retryable:
+        headers = {"Retry-After": "1", **(headers or {})}
+    return JSONResponse(error_payload(code, message, frame_id), status_code=code.http_status, headers=headers)
 
 
 def error_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
@@ -120,29 +95,39 @@ def _validation_message(exc: RequestValidationError) -> str:
     return "; ".join(parts) or "invalid request"
 
 
-async def _api_error(request: Request, exc: Exception) -> JSONResponse:
-    assert isinstance(exc, ApiError)
-    return error_response(exc.status, exc.code, exc.message, exc.frame_id, exc.headers)
+async def _fault(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, ServiceFault)
+    return error_response(exc.code, exc.message, exc.frame_id, exc.headers)
 
 
 async def _http_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, StarletteHTTPException)
-    code = CODES.get(exc.status_code, "bad_request" if exc.status_code < 500 else "internal")
-    return error_response(exc.status_code, code, str(exc.detail), headers=getattr(exc, "headers", None))
+    code = ErrorCode.for_status(exc.status_code)
+    response = error_response(code, str(exc.detail), headers=getattr(exc, "headers", None))
+    response.status_code = exc.status_code
+    return response
 
 
 async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
-    return error_response(422, "validation_error", _validation_message(exc))
+    return error_response(ErrorCode.VALIDATION_ERROR, _validation_message(exc))
 
 
 async def _internal_error(request: Request, exc: Exception) -> JSONResponse:
     log.exception("internal error on %s %s", request.method, request.url.path)
-    return error_response(500, "internal", f"internal error ({type(exc).__name__}); see the service log")
+    return error_response(ErrorCode.INTERNAL, f"internal error ({type(exc).__name__}); see the service log")
+
+
+async def _known_error(request: Request, exc: Exception) -> JSONResponse:
+    fault = fault_of(exc)
+    assert fault is not None
+    return await _fault(request, fault)
 
 
 def install_handlers(app: FastAPI) -> None:
-    app.add_exception_handler(ApiError, _api_error)
+    app.add_exception_handler(ServiceFault, _fault)
+    for known in (FrameError, EnrolmentError):  # a stage's own exception: its code
+        app.add_exception_handler(known, _known_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(Exception, _internal_error)

@@ -5,10 +5,11 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
+from service.errors import ErrorCode, ServiceFault
 from service.metrics import CONTENT_TYPE
 
 from .deps import State
-from .errors import ApiError, error_responses
+from .errors import error_responses
 from .schemas import Health, Ready
 
 __all__ = ["router"]
@@ -30,7 +31,7 @@ async def healthz() -> Health:
 async def readyz(state: State) -> Ready:
     reason = state.readiness()
     if reason is not None or state.detector is None:
-        raise ApiError(503, "not_ready", f"not ready: {reason}", headers={"Retry-After": "1"})
+        raise ServiceFault(ErrorCode.NOT_READY, f"not ready: {reason}")
     names = [state.detector.shape_model.name, *sorted(state.detector.targets)]
     return Ready(models=names, zenoh="up" if state.settings.zenoh_enabled else "disabled")
 

@@ -2,9 +2,9 @@
 
 Detection is CPU-bound numpy/OpenCV work, so it runs in worker threads, never on the event loop.
 At most ``max_inflight`` jobs are admitted at once (running plus waiting for a thread); a request
-arriving when all places are taken is refused at once (:class:`PoolBusy`, HTTP 503 with
-``Retry-After``) instead of queueing without bound.  A place is taken *before* the request body
-is read, so memory is bounded by ``max_inflight * max_body_bytes`` too.
+arriving when all places are taken is refused at once (:class:`~service.errors.ServiceFault`
+``busy``, HTTP 503 with ``Retry-After``) instead of queueing without bound.  A place is taken
+*before* the request body is read, so memory is bounded by ``max_inflight * max_body_bytes`` too.
 """
 
 from __future__ import annotations
@@ -15,13 +15,11 @@ from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
-__all__ = ["DetectionPool", "PoolBusy"]
+from service.errors import ErrorCode, ServiceFault
+
+__all__ = ["DetectionPool"]
 
 T = TypeVar("T")
-
-
-class PoolBusy(Exception):
-    """Every place of the pool is taken."""
 
 
 class DetectionPool:
@@ -37,9 +35,12 @@ class DetectionPool:
 
     @contextlib.asynccontextmanager
     async def place(self) -> AsyncIterator[None]:
-        """Hold one place for the duration of the block; raise :class:`PoolBusy` if none is free."""
+        """Hold one place for the duration of the block; refuse with ``busy`` if none is free."""
         if self.inflight >= self.max_inflight:
-            raise PoolBusy(f"{self.inflight} detections in flight (limit {self.max_inflight})")
+            raise ServiceFault(
+                ErrorCode.BUSY,
+                f"busy: {self.inflight} detections in flight (limit {self.max_inflight}); retry shortly",
+            )
         self.inflight += 1
         try:
             yield

@@ -21,6 +21,7 @@ colour, 422 ``bad_example``.
 
 from __future__ import annotations
 
+import asyncio
 import functools
 import json
 import logging
@@ -32,11 +33,12 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.core.frame import FrameError
 from service.core.models import ClassifierModel
-from service.frames import FrameTooLarge, frame_from_upload
+from service.errors import ErrorCode, ServiceFault, fault_of
+from service.frames import frame_from_upload
 from service.settings import Settings
 from service.targets import (
+    DEFAULT_THRESHOLD,
     MAX_EXAMPLES,
-    EnrolmentError,
     EnrolmentResult,
     Example,
     TargetRegistry,
@@ -49,8 +51,7 @@ from service.targets import (
 
 from .deps import ReadyTargets, State
 from .detect import MULTIPART, _read_body
-from .errors import ApiError, error_responses
-from .pool import PoolBusy
+from .errors import error_responses
 from .schemas import EnrolResponse, TargetInfo, TargetsResponse
 
 __all__ = ["router"]
@@ -64,17 +65,10 @@ FLOOR_FIELDS = ("floor_plane", "sensor_height", "pitch", "roll")
 TEXT_FIELDS = ("intrinsics", *FLOOR_FIELDS, "threshold")
 REPEATED_TEXT = ("frame_id", "domain_id", "negative_domain_id")
 FILE_FIELDS = tuple(f"{p}{k}" for p in ROLES.values() for k in ("depth", "color", "mask"))
-STATUS = {
-    "bad_name": 400,
-    "bad_request": 400,
-    "bad_example": 422,
-    "unknown_frame": 422,
-    "not_found": 404,
-    "conflict": 409,
-}
 JSON = "application/json"
 MAX_JSON_BYTES = 64 * 1024  # 32 references take about 3 kB
 
+_THRESHOLD_SCHEMA = {"type": "number", "description": f"decision threshold, default {DEFAULT_THRESHOLD}"}
 _FILE = {"type": "array", "items": {"type": "string", "format": "binary"}}
 FRAME_REFERENCE_SCHEMA: dict[str, Any] = {
     "type": "object",
@@ -129,7 +123,7 @@ _REQUEST_BODY: dict[str, Any] = {
                     "sensor_height": {"type": "number", "description": "metres (as /v1/detect)"},
                     "pitch": {"type": "number", "description": "degrees, down positive"},
                     "roll": {"type": "number", "description": "degrees"},
-                    "threshold": {"type": "number", "description": "decision threshold, default 0.65"},
+                    "threshold": _THRESHOLD_SCHEMA,
                     "frame_id": {
                         "type": "array",
                         "items": {"type": "string"},
@@ -160,7 +154,7 @@ _REQUEST_BODY: dict[str, Any] = {
                         "description": "optional: people who are not the target; default: the other "
                         "humans of the examples' frames plus the generic negatives",
                     },
-                    "threshold": {"type": "number", "description": "decision threshold, default 0.65"},
+                    "threshold": _THRESHOLD_SCHEMA,
                 },
             },
             "example": {
@@ -168,7 +162,7 @@ _REQUEST_BODY: dict[str, Any] = {
                     {"robot": "r1", "frame_id": "r1-000412", "domain_id": 0},
                     {"robot": "r2", "frame_id": "r2-000398", "domain_id": 2},
                 ],
-                "threshold": 0.65,
+                "threshold": DEFAULT_THRESHOLD,
             },
         },
     },
@@ -177,10 +171,6 @@ _REQUEST_BODY: dict[str, Any] = {
 
 def _info(model: ClassifierModel, fixed: bool) -> TargetInfo:
     return TargetInfo.model_validate(target_info(model, fixed))
-
-
-def _error(exc: EnrolmentError) -> ApiError:
-    return ApiError(STATUS.get(exc.code, 400), exc.code, str(exc))
 
 
 async def _read_examples(request: Request, body: bytes) -> dict[str, Any]:
@@ -194,13 +184,12 @@ async def _read_examples(request: Request, body: bytes) -> dict[str, Any]:
             max_files=3 * MAX_EXAMPLES, max_fields=len(TEXT_FIELDS) + 2 * MAX_EXAMPLES
         )
     except StarletteHTTPException as exc:
-        raise ApiError(400, "bad_request", f"multipart body: {exc.detail}") from None
+        raise ServiceFault(ErrorCode.BAD_REQUEST, f"multipart body: {exc.detail}") from None
     try:
         unknown = sorted(set(form.keys()) - set(FILE_FIELDS) - set(TEXT_FIELDS) - set(REPEATED_TEXT))
         if unknown:
-            raise ApiError(
-                400,
-                "bad_request",
+            raise ServiceFault(
+                ErrorCode.BAD_REQUEST,
                 f"unknown form field(s) {', '.join(unknown)}; expected files {', '.join(FILE_FIELDS)} and "
                 f"fields {', '.join(TEXT_FIELDS + REPEATED_TEXT)}",
             )
@@ -209,15 +198,17 @@ async def _read_examples(request: Request, body: bytes) -> dict[str, Any]:
             files: list[tuple[str, bytes]] = []
             for value in form.getlist(name):
                 if not isinstance(value, UploadFile):
-                    raise ApiError(400, "bad_request", f"{name}: expected a file upload, got a text field")
+                    raise ServiceFault(
+                        ErrorCode.BAD_REQUEST, f"{name}: expected a file upload, got a text field"
+                    )
                 files.append((value.filename or "", await value.read()))
             fields[name] = files
         for name in TEXT_FIELDS + REPEATED_TEXT:
             values = form.getlist(name)
             if any(isinstance(v, UploadFile) for v in values):
-                raise ApiError(400, "bad_request", f"{name}: expected a text field, got a file upload")
+                raise ServiceFault(ErrorCode.BAD_REQUEST, f"{name}: expected a text field, got a file upload")
             if name in TEXT_FIELDS and len(values) > 1:
-                raise ApiError(400, "bad_request", f"{name}: given {len(values)} times, expected once")
+                raise ServiceFault(ErrorCode.BAD_REQUEST, f"{name}: given {len(values)} times, expected once")
             fields[name] = values if name in REPEATED_TEXT else (values[0] if values else None)
         return fields
     finally:
@@ -225,7 +216,8 @@ async def _read_examples(request: Request, body: bytes) -> dict[str, Any]:
 
 
 def _examples(fields: dict[str, Any], settings: Settings) -> list[Example]:
-    """Decode every example (in a worker thread); raises ``ApiError``/``FrameError``/``EnrolmentError``."""
+    """Decode every example (in a worker thread); raises ``ServiceFault``, ``FrameError`` or
+    ``EnrolmentError``."""
     floor = {k: fields[k] for k in FLOOR_FIELDS}
     frame_ids = list(fields["frame_id"])
     examples: list[Example] = []
@@ -234,13 +226,12 @@ def _examples(fields: dict[str, Any], settings: Settings) -> list[Example]:
         domain_ids = fields[f"{prefix}domain_id"]
         n = len(depths)
         if role == "positive" and n == 0:
-            raise ApiError(
-                400, "bad_request", "depth: at least one example is needed (files depth, color, mask)"
+            raise ServiceFault(
+                ErrorCode.BAD_REQUEST, "depth: at least one example is needed (files depth, color, mask)"
             )
         if len(colours) != n or (masks and domain_ids) or len(masks or domain_ids) != n:
-            raise ApiError(
-                400,
-                "bad_request",
+            raise ServiceFault(
+                ErrorCode.BAD_REQUEST,
                 f"{prefix}depth, {prefix}color and {prefix}mask (or {prefix}domain_id) must come in equal "
                 f"numbers, the i-th of each forming example i; got {n} {prefix}depth, {len(colours)} "
                 f"{prefix}color, {len(masks)} {prefix}mask and {len(domain_ids)} {prefix}domain_id",
@@ -265,25 +256,27 @@ def _examples(fields: dict[str, Any], settings: Settings) -> list[Example]:
             else:
                 text = str(domain_ids[i]).strip()
                 if not text.lstrip("-").isdigit():
-                    raise ApiError(
-                        400, "bad_request", f"{prefix}domain_id {i}: expected an integer, got {text!r}"
+                    raise ServiceFault(
+                        ErrorCode.BAD_REQUEST, f"{prefix}domain_id {i}: expected an integer, got {text!r}"
                     )
                 domain_id = int(text)
             examples.append(Example(frame, mask, domain_id, role))  # type: ignore[arg-type]
     if frame_ids:
-        raise ApiError(400, "bad_request", f"{len(frame_ids)} frame_id field(s) more than examples")
+        raise ServiceFault(ErrorCode.BAD_REQUEST, f"{len(frame_ids)} frame_id field(s) more than examples")
     return examples
 
 
 def _threshold(text: str | None) -> float:
     if text is None or not str(text).strip():
-        return 0.65
+        return DEFAULT_THRESHOLD
     try:
         value = float(text)
     except ValueError:
-        raise ApiError(400, "bad_request", f"threshold: expected a number in [0, 1], got {text!r}") from None
+        raise ServiceFault(
+            ErrorCode.BAD_REQUEST, f"threshold: expected a number in [0, 1], got {text!r}"
+        ) from None
     if not 0.0 <= value <= 1.0:
-        raise ApiError(400, "bad_request", f"threshold: expected a number in [0, 1], got {value}")
+        raise ServiceFault(ErrorCode.BAD_REQUEST, f"threshold: expected a number in [0, 1], got {value}")
     return value
 
 
@@ -291,7 +284,9 @@ def _enrol_references(registry: TargetRegistry, name: str, body: bytes) -> Enrol
     try:
         data = json.loads(body)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ApiError(400, "bad_request", f"enrolment by reference: the body is not JSON ({exc})") from None
+        raise ServiceFault(
+            ErrorCode.BAD_REQUEST, f"enrolment by reference: the body is not JSON ({exc})"
+        ) from None
     refs, threshold = parse_references(data)
     return registry.enrol_references(
         name,
@@ -321,20 +316,16 @@ async def enrol_target(name: str, request: Request, state: State, registry: Read
     settings, metrics, pool = state.settings, state.metrics, state.pool
     assert pool is not None
     try:
-        try:
-            check_name(name)
-        except EnrolmentError as exc:
-            raise _error(exc) from None
         media = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
         if media not in (MULTIPART, JSON):
-            raise ApiError(
-                415,
-                "unsupported_media_type",
+            raise ServiceFault(
+                ErrorCode.UNSUPPORTED_MEDIA_TYPE,
                 f"expected {MULTIPART} (files depth, color, mask; fields intrinsics, ...) or {JSON} "
                 '(by reference: {"examples": [{"robot", "frame_id", "domain_id"}]}), '
                 f"found {media or 'no Content-Type'}",
             )
         try:
+            check_name(name)
             async with pool.place():
                 if media == JSON:
                     limit = min(settings.max_body_bytes, MAX_JSON_BYTES)
@@ -345,17 +336,16 @@ async def enrol_target(name: str, request: Request, state: State, registry: Read
                     fields = await _read_examples(request, body)
                     work = functools.partial(_enrol_work, registry, name, fields, settings)
                 result = await pool.run(work)
-        except PoolBusy as exc:
-            raise ApiError(503, "busy", f"busy: {exc}; retry shortly", headers={"Retry-After": "1"}) from None
-        except FrameTooLarge as exc:
-            raise ApiError(413, "payload_too_large", str(exc)) from None
-        except FrameError as exc:
-            raise ApiError(400, "bad_frame", str(exc)) from None
-        except EnrolmentError as exc:
-            raise _error(exc) from None
-    except ApiError as exc:
-        metrics.error(ROBOT, exc.code)
-        log.info("enrolment of %s refused: %s %s", name, exc.status, exc.message, extra={"code": exc.code})
+        except Exception as exc:
+            fault = fault_of(exc)
+            if fault is None:
+                raise
+            raise fault from None
+    except ServiceFault as fault:
+        metrics.error(ROBOT, fault.code)
+        log.info(
+            "enrolment of %s refused: %s %s", name, fault.status, fault.message, extra={"code": fault.code}
+        )
         raise
     return EnrolResponse.model_validate(enrolment_to_dict(result))
 
@@ -377,11 +367,8 @@ async def list_targets(registry: ReadyTargets) -> TargetsResponse:
     responses=error_responses(400, 404, 422, 503),
 )
 async def get_target(name: str, registry: ReadyTargets) -> TargetInfo:
-    try:
-        check_name(name)
-        model = registry.get(name)
-    except EnrolmentError as exc:
-        raise _error(exc) from None
+    check_name(name)  # an EnrolmentError is answered with its code (service.api.errors)
+    model = registry.get(name)
     return _info(model, name in registry.fixed)
 
 
@@ -392,9 +379,4 @@ async def get_target(name: str, registry: ReadyTargets) -> TargetInfo:
     responses=error_responses(400, 404, 409, 422, 503),
 )
 async def delete_target(name: str, registry: ReadyTargets) -> None:
-    try:
-        import asyncio
-
-        await asyncio.to_thread(registry.delete, name)
-    except EnrolmentError as exc:
-        raise _error(exc) from None
+    await asyncio.to_thread(registry.delete, name)  # EnrolmentError: its code
