@@ -24,9 +24,11 @@ RUN set -eu; \
     apt-get update; \
     DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends gcc libc6-dev; \
     rm -rf /var/lib/apt/lists/*
-COPY pyproject.toml setup.py README.md LICENSE /src/
+COPY pyproject.toml setup.py MANIFEST.in README.md LICENSE /src/
 COPY service/ /src/service/
 COPY client/ /src/client/
+# the shipped models become package data of the wheel (service/models/, see setup.py)
+COPY models/ /src/models/
 # pip builds in an isolated environment with [build-system]'s requirements, from the wheelhouse
 # when it has wheels (pip passes --no-index and --find-links on to that environment)
 RUN --mount=type=bind,source=docker/wheelhouse,target=/wheels \
@@ -65,22 +67,22 @@ RUN --mount=type=bind,source=docker/wheelhouse,target=/wheels \
     fi; \
     rm -rf /src
 
-# --- the project: the wheel built above, without dependencies; models at a fixed path
-COPY models/ /opt/fcm-people/models/
+# --- the project: the wheel built above (kernels and models inside), without dependencies
 RUN --mount=type=bind,from=build,source=/dist,target=/dist \
     set -eu; \
     pip install --no-deps --no-index /dist/fcm_people-*.whl; \
     useradd --system --uid 10001 --user-group --no-create-home --home-dir /nonexistent fcm; \
-    mkdir -p /opt/fcm-people/models/targets; \
-    chown fcm:fcm /opt/fcm-people/models/targets; \
-    python -c 'import service.core.labelling'; \
+    mkdir -p /var/lib/fcm-people; \
+    chown fcm:fcm /var/lib/fcm-people; \
+    python -c 'import service.core.labelling; from service.core.loading import load_detector; load_detector()'; \
     fcm-people --help >/dev/null
 
 USER fcm
-WORKDIR /opt/fcm-people
-# Enrolled target profiles are written here: mount a volume to keep them across containers.
-VOLUME /opt/fcm-people/models/targets
-ENV FCM_PEOPLE_MODELS=/opt/fcm-people/models \
+WORKDIR /var/lib/fcm-people
+# The state directory: enrolled target profiles are written to targets/ here (never into the
+# installed package); mount a volume to keep them across containers.
+VOLUME /var/lib/fcm-people
+ENV FCM_PEOPLE_STATE_DIR=/var/lib/fcm-people \
     FCM_PEOPLE_HOST=0.0.0.0 \
     FCM_PEOPLE_PORT=8000 \
     FCM_PEOPLE_ZENOH_MODE=peer \

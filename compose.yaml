@@ -23,6 +23,8 @@ services:
       FCM_PEOPLE_LOG_FORMAT: json
     ports:
       - "${FCM_PEOPLE_HTTP_PORT:-8000}:8000"
+    volumes:
+      - fcm-state:/var/lib/fcm-people    # the state directory: enrolled targets survive restarts
     depends_on:
       zenoh:
         condition: service_started   # the zenoh image ships no probe to base a healthcheck on
@@ -34,3 +36,6 @@ services:
       timeout: 3s
       start_period: 30s
       retries: 3
+
+volumes:
+  fcm-state:

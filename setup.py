@@ -1,7 +1,9 @@
-"""Build the compiled segmentation kernel (``service/core/_segment.pyx``) with Cython.
+"""Build the compiled kernels (``service/core/*.pyx``) with Cython, and ship the models.
 
-Everything else about the package is in ``pyproject.toml``; setuptools reads this file only for
-the extension module.  ``pip install .`` and ``pip install -e .`` compile it, which needs a C
+Everything else about the package is in ``pyproject.toml``; setuptools reads this file for the
+extension modules and for :class:`BuildWithModels`, which copies the repository's ``models/*.json``
+into the built package as ``service/models/`` (package data: a wheel, and the Docker image built
+from it, find them there; a source checkout or editable install reads ``models/`` itself).  ``pip install .`` and ``pip install -e .`` compile it, which needs a C
 compiler and the Python headers; without them the build stops with one message naming the
 Debian packages (``BuildKernel``).
 """
@@ -11,12 +13,14 @@ from __future__ import annotations
 import os
 import shutil
 import sys
+from pathlib import Path
 from typing import NoReturn
 
 from Cython.Build import cythonize
 from setuptools import Extension, setup
 from setuptools.command.build import build
 from setuptools.command.build_ext import build_ext
+from setuptools.command.build_py import build_py
 from setuptools.errors import CCompilerError, CompileError, ExecError, LinkError, PlatformError
 
 # The kernel's float32 arithmetic must round like numpy's (one rounding per operation): no
@@ -75,6 +79,23 @@ class BuildKernelFirst(build):
     sub_commands = sorted(build.sub_commands, key=lambda command: command[0] != "build_ext")
 
 
+class BuildWithModels(build_py):
+    """``build_py`` that also copies ``models/*.json`` to ``service/models/`` in the build (not in
+    an editable install, which reads the repository's ``models/`` in place)."""
+
+    def run(self) -> None:
+        super().run()
+        if getattr(self, "editable_mode", False):
+            return
+        target = Path(self.build_lib) / "service" / "models"
+        target.mkdir(parents=True, exist_ok=True)
+        models = sorted(Path("models").glob("*.json"))
+        if not any(m.name == "shape-default.json" for m in models):
+            sys.exit("error: models/shape-default.json is missing: the shipped models must be in models/")
+        for model in models:
+            self.copy_file(str(model), str(target / model.name))
+
+
 setup(
     ext_modules=cythonize(
         [
@@ -84,7 +105,7 @@ setup(
         compiler_directives={"language_level": "3"},
         build_dir="build/cython",
     ),
-    cmdclass={"build": BuildKernelFirst, "build_ext": BuildKernel},
+    cmdclass={"build": BuildKernelFirst, "build_ext": BuildKernel, "build_py": BuildWithModels},
     # the kernels compile side by side, one job per core (build_ext -j N still overrides it)
     options={"build_ext": {"parallel": os.cpu_count() or 1}},
 )

@@ -36,6 +36,7 @@ import os
 import sys
 import time
 from collections.abc import AsyncIterator
+from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
@@ -91,18 +92,27 @@ def configure_logging(level: str = "INFO", fmt: str = "text") -> None:
 def _load_detector(settings: Settings) -> Detector:
     from service.core.loading import load_detector
 
-    return load_detector(settings.models_dir, mode=settings.mode, target=settings.target)
+    return load_detector(
+        settings.models_dir, mode=settings.mode, target=settings.target, state_dir=_state_dir(settings)
+    )
+
+
+def _state_dir(settings: Settings) -> Path:
+    from service.core.loading import default_state_dir
+
+    return settings.state_dir or default_state_dir()
 
 
 def _load_targets(settings: Settings, detector: Detector) -> Any:
-    from service.core.loading import default_models_dir
     from service.recent import RecentFrames
     from service.targets import TargetRegistry
 
     recent = None
     if settings.enrol_cache_frames > 0:
         recent = RecentFrames(settings.enrol_cache_frames, settings.enrol_cache_bytes)
-    return TargetRegistry.for_models_dir(detector, settings.models_dir or default_models_dir(), recent=recent)
+    return TargetRegistry.create(
+        detector, state_dir=_state_dir(settings), models_dir=settings.models_dir, recent=recent
+    )
 
 
 def _start_processes(settings: Settings) -> Any:

@@ -21,7 +21,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from service.cli_arguments import add_floor_arguments, add_model_arguments
+from service.cli_arguments import add_floor_arguments, add_model_arguments, add_state_argument
 from service.core.frame import FloorPlane, Frame, FrameError, Intrinsics
 from service.core.models import ModelError
 
@@ -58,6 +58,12 @@ def _frame_from_args(args: argparse.Namespace) -> Frame:
     )
 
 
+def _state_dir(args: argparse.Namespace) -> Path:
+    from service.core.loading import default_state_dir
+
+    return Path(args.state_dir) if args.state_dir else default_state_dir()
+
+
 def _detect(args: argparse.Namespace) -> int:
     import cv2
 
@@ -66,7 +72,7 @@ def _detect(args: argparse.Namespace) -> int:
     from service.core.results import detection_to_dict
 
     frame = _frame_from_args(args)
-    detector = load_detector(args.models, mode=args.mode, target=args.target)
+    detector = load_detector(args.models, mode=args.mode, target=args.target, state_dir=_state_dir(args))
     detection = detector.detect(frame)
     if args.overlay:
         image = draw_overlay(detection, frame.depth, frame.color)
@@ -99,7 +105,7 @@ def _enrol(args: argparse.Namespace) -> int:
         )
 
     from service.core.io import frame_from_files
-    from service.core.loading import default_models_dir, load_detector
+    from service.core.loading import load_detector
     from service.targets import (
         DEFAULT_THRESHOLD,
         EnrolmentError,
@@ -124,9 +130,9 @@ def _enrol(args: argparse.Namespace) -> int:
             )
             mask = None if mask_path is None else decode_mask(Path(mask_path).read_bytes(), mask_path)
             examples.append(Example(frame, mask, domain_id, role))  # type: ignore[arg-type]
-        detector = load_detector(args.models, mode=args.mode)
-        models_dir = Path(args.models) if args.models else default_models_dir()
-        registry = TargetRegistry.for_models_dir(detector, models_dir)
+        state_dir = _state_dir(args)
+        detector = load_detector(args.models, mode=args.mode, state_dir=state_dir)
+        registry = TargetRegistry.create(detector, state_dir=state_dir, models_dir=args.models)
         threshold = DEFAULT_THRESHOLD if args.threshold is None else args.threshold
         result = registry.enrol(args.name, examples, threshold=threshold, command="fcm-people enrol")
     except EnrolmentError as exc:
@@ -204,6 +210,7 @@ def _train(args: argparse.Namespace) -> int:
 # serve flag -> Settings field; flags left out keep the environment's (or the default) value
 _SERVE_FLAGS = {
     "models": "models_dir",
+    "state_dir": "state_dir",
     "pipeline": "mode",
     "target": "target",
     "host": "host",
@@ -255,6 +262,7 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
     serve.add_argument(
         "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
     )
+    add_state_argument(serve)
     serve.add_argument("--pipeline", choices=["default", "paper"], help="pipeline variant (default: default)")
     serve.add_argument("--target", help="target colour model file")
     zenoh = serve.add_argument_group("Zenoh (flags as in zenoh's own tools)")

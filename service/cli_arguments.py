@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["add_floor_arguments", "add_model_arguments"]
+__all__ = ["add_floor_arguments", "add_model_arguments", "add_state_argument"]
+
+STATE_HELP = (
+    "where enrolled targets are kept (default: $FCM_PEOPLE_STATE_DIR, else the platform's per-user "
+    "state folder, ~/.local/state/fcm-people on Linux)"
+)
+
+
+def add_state_argument(parser: argparse.ArgumentParser) -> None:
+    """``--state-dir DIR``: the state directory (enrolled targets)."""
+    parser.add_argument("--state-dir", help=STATE_HELP)
 
 
 def add_floor_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,10 +26,12 @@ def add_floor_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_model_arguments(parser: argparse.ArgumentParser, *, target: bool = True) -> None:
-    """``--models DIR``, ``--pipeline default|paper`` (alias ``--mode``) and ``--target FILE``."""
+    """``--models DIR``, ``--state-dir DIR``, ``--pipeline default|paper`` (alias ``--mode``) and
+    ``--target FILE``."""
     parser.add_argument(
         "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
     )
+    add_state_argument(parser)
     parser.add_argument(
         "--pipeline",
         "--mode",

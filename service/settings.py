@@ -40,6 +40,11 @@ class Settings(BaseSettings):
         validation_alias=AliasChoices("FCM_PEOPLE_MODELS_DIR", "FCM_PEOPLE_MODELS"),
         description="model directory; default: the shipped models/ ($FCM_PEOPLE_MODELS is also read)",
     )
+    state_dir: Path | None = Field(
+        default=None,
+        description="where enrolled targets are kept; default: the platform's per-user state folder "
+        "(~/.local/state/fcm-people on Linux; /var/lib/fcm-people in the Docker image)",
+    )
     mode: Literal["default", "paper"] = Field("default", description="pipeline variant and shape model")
     target: Path | None = Field(None, description="target colour model file (default: target-default.json)")
 

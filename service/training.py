@@ -31,7 +31,14 @@ from service.core.config import DetectorConfig
 from service.core.detector import segment_frame
 from service.core.fcm import FuzzyCMeans
 from service.core.features import silhouette_shape_features
-from service.core.loading import MODES, Mode, config_for_mode, default_models_dir, shape_model_path
+from service.core.loading import (
+    MODES,
+    Mode,
+    config_for_mode,
+    default_models_dir,
+    shape_model_path,
+    source_models_dir,
+)
 from service.core.models import SHAPE_FORMAT, ClassifierModel, save_model, shape_feature_spec
 
 __all__ = [
@@ -627,7 +634,12 @@ def train_command(args: argparse.Namespace) -> int:
     from service.datasets import data_root
 
     root = data_root(args.data)
-    out = Path(args.out) if args.out else default_models_dir()
+    checkout = source_models_dir()
+    if args.out is None and checkout is None and not getattr(args, "report_only", False):
+        raise ValueError(
+            "--out DIR is required outside a source checkout (the installed models are read only)"
+        )
+    out = Path(args.out) if args.out else (checkout or default_models_dir())
     reports = []
     for mode in MODES:
         model, report = evaluate_and_train(

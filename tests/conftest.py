@@ -1,14 +1,31 @@
 """Shared fixtures.  Tests that need the real data in ``../shared/data`` are marked
-``shared_data`` and skip cleanly when it is absent (set ``FCM_PEOPLE_DATA`` to point elsewhere)."""
+``shared_data`` and skip cleanly when it is absent (set ``FCM_PEOPLE_DATA`` to point elsewhere).
+
+Every test session gets a state directory of its own (``FCM_PEOPLE_STATE_DIR``, inherited by the
+services and commands the tests start), so that no test reads or writes the user's enrolled
+targets."""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def session_state_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    state = tmp_path_factory.mktemp("state")
+    before = os.environ.get("FCM_PEOPLE_STATE_DIR")
+    os.environ["FCM_PEOPLE_STATE_DIR"] = str(state)
+    yield state
+    if before is None:
+        os.environ.pop("FCM_PEOPLE_STATE_DIR", None)
+    else:
+        os.environ["FCM_PEOPLE_STATE_DIR"] = before
 
 
 def shared_data_root() -> Path | None:

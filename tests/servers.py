@@ -60,13 +60,15 @@ def zenoh_config_file(folder: Path) -> Path:
 
 
 def peer_settings(models_dir: Path, endpoint: str, folder: Path, **overrides: Any) -> Any:
-    """``Settings`` of a service with its models in ``models_dir``, in Zenoh peer mode listening
+    """``Settings`` of a service with its models in ``models_dir`` (also its state directory: the
+    enrolled targets are ``models_dir/targets/``), in Zenoh peer mode listening
     on ``endpoint`` without scouting (its configuration file written to ``folder``), with two
     detection threads and 8 frames kept for enrolment by reference; ``overrides`` win."""
     from service.settings import Settings
 
     fields: dict[str, Any] = {
         "models_dir": models_dir,
+        "state_dir": models_dir,
         "workers": 2,
         "zenoh_mode": "peer",
         "zenoh_listen": [endpoint],

@@ -68,7 +68,18 @@ def endpoint() -> str:
 
 @pytest.fixture(scope="module")
 def service(models_dir: Path, endpoint: str, zenoh_conf: Path) -> Iterator[ServeProcess]:
-    args = ["--models", str(models_dir), "--mode", "peer", "--listen", endpoint, "--config", str(zenoh_conf)]
+    args = [
+        "--models",
+        str(models_dir),
+        "--state-dir",
+        str(models_dir),
+        "--mode",
+        "peer",
+        "--listen",
+        endpoint,
+        "--config",
+        str(zenoh_conf),
+    ]
     with ServeProcess([*args, "--workers", "1"]) as served:
         yield served
     assert served.returncode == 0, served.output
@@ -420,9 +431,12 @@ def test_bad_arguments_give_one_line_before_any_request(
     assert words in line, line
 
 
-def test_without_to_enrol_still_writes_the_profile_file(files: dict[str, str], tmp_path: Path) -> None:
-    models = copy_models(tmp_path)
-    local = run("enrol", "navy", *example(files), "--models", str(models))
+def test_without_to_enrol_writes_the_profile_into_the_state_directory(
+    files: dict[str, str], tmp_path: Path
+) -> None:
+    models, state = copy_models(tmp_path), tmp_path / "state"
+    local = run("enrol", "navy", *example(files), "--models", str(models), "--state-dir", str(state))
     assert local.returncode == 0, local.stderr
     assert "target navy enrolled: 1 positive(s)" in local.stdout
-    assert json.loads((models / "targets" / "navy.json").read_text())["threshold"] == 0.65
+    assert json.loads((state / "targets" / "navy.json").read_text())["threshold"] == 0.65
+    assert not (models / "targets").exists()  # nothing written beside the models

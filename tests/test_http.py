@@ -19,9 +19,9 @@ from servers import ServeProcess, ThreadServer
 from client.wire import encode_frame
 from service import cli
 from service.api.pool import DetectionPool
-from service.errors import ServiceFault
 from service.app import create_app
 from service.core.io import estimate_intrinsics, frame_from_pcd, read_color_image, read_depth_image, read_pcd
+from service.errors import ServiceFault
 from service.settings import Settings
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"

@@ -1,5 +1,6 @@
-"""Packaging as a user meets it: the wheel carries the compiled kernels and runs outside the source
-tree with the editable install's results; a missing C compiler stops ``pip install`` with one line
+"""Packaging as a user meets it: the wheel carries the compiled kernels and the shipped models
+(package data) and runs outside the source tree with the editable install's results, writing
+what it learns to the state directory only; a missing C compiler stops ``pip install`` with one line
 naming the Debian package; a kernel built from another version of ``_segment.pyx`` is refused.
 
 Each build runs ``pip`` as a user does (its isolated build environment with ``setuptools`` and
@@ -25,7 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 import pytest
+from fixture_frames import person_frame
 from servers import run_cli
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,9 +53,9 @@ def _copy_sources(dest: Path, *, cythonized: bool = False) -> Path:
     also the C that ``pip install -e .`` generated here (``build/cython``), which setup.py's
     cythonize reuses while it is newer than its ``.pyx`` (mtimes are copied)."""
     dest.mkdir(parents=True)
-    for name in ("pyproject.toml", "setup.py", "README.md", "LICENSE"):
+    for name in ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "LICENSE"):
         shutil.copy2(REPO / name, dest / name)
-    for name in ("service", "client"):
+    for name in ("service", "client", "models"):
         shutil.copytree(
             REPO / name, dest / name, ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.pyd", "*.c")
         )
@@ -73,10 +77,13 @@ def _outside(target: Path) -> dict[str, str]:
     """An environment that sees the installed wheel first and nothing of the work tree.
 
     ``PYTHONPATH`` comes before site-packages, whose editable-install finder only answers what
-    the path did not; the models are not package data (``FCM_PEOPLE_MODELS``, as in the image).
+    the path did not; the models are the wheel's package data (no ``FCM_PEOPLE_MODELS``), and the
+    state directory is a folder of the test's own.
     """
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "FCM_PEOPLE_"))}
-    env.update(PYTHONPATH=str(target), PYTHONNOUSERSITE="1", FCM_PEOPLE_MODELS=str(REPO / "models"))
+    env.update(
+        PYTHONPATH=str(target), PYTHONNOUSERSITE="1", FCM_PEOPLE_STATE_DIR=str(target.parent / "state")
+    )
     return env
 
 
@@ -113,6 +120,10 @@ def test_wheel_holds_the_compiled_kernels_not_their_c_source(installed: Installe
     assert [name for name in kernels if f"{name}{EXT_SUFFIX}" not in names] == []
     assert not [name for name in names if name.endswith(".c")]
     assert not [name for name in names if name.startswith(("tests/", "build/", "models/"))]
+    shipped = sorted(p.name for p in (REPO / "models").glob("*.json"))
+    assert (
+        sorted(n.removeprefix("service/models/") for n in names if n.startswith("service/models/")) == shipped
+    )
 
 
 @needs_compiler
@@ -135,6 +146,34 @@ def test_installed_wheel_runs_outside_the_tree_like_the_editable_install(
     wheel_result = _without_timings(from_wheel.stdout)
     assert wheel_result["domains"], "no domain in person.pcd"
     assert wheel_result == _without_timings(editable.stdout)
+
+
+@needs_compiler
+def test_the_installed_wheel_enrols_into_the_state_directory_only(
+    installed: Installed, tmp_path: Path
+) -> None:
+    env = _outside(installed.target)
+    state = tmp_path / "state"
+    before = sorted(p.relative_to(installed.target) for p in installed.target.rglob("*") if p.is_file())
+    frame = person_frame()  # the person of person.pcd is domain 0; its clothes painted navy
+    cv2.imwrite(str(tmp_path / "depth.png"), frame.depth)
+    cv2.imwrite(str(tmp_path / "color.png"), np.full((*frame.depth.shape, 3), (128, 0, 0), np.uint8))
+    k = frame.intrinsics
+    files = [
+        "--depth",
+        str(tmp_path / "depth.png"),
+        "--color",
+        str(tmp_path / "color.png"),
+        "--domain-id",
+        "0",
+    ]
+    command = [str(installed.target / "bin" / "fcm-people"), "enrol", "navy", *files]
+    command += ["--intrinsics", f"{k.fx},{k.fy},{k.cx},{k.cy}", "--state-dir", str(state)]
+    enrol = _run(command, cwd=tmp_path, env=env)
+    assert enrol.returncode == 0, enrol.stderr
+    assert [p.name for p in (state / "targets").iterdir()] == ["navy.json"]
+    after = sorted(p.relative_to(installed.target) for p in installed.target.rglob("*") if p.is_file())
+    assert [p for p in after if p not in before and "__pycache__" not in p.parts] == []
 
 
 @needs_compiler

@@ -115,7 +115,7 @@ def models_dir(tmp_path: Path) -> Path:
 
 
 def _registry(detector: Detector, models_dir: Path) -> TargetRegistry:
-    return TargetRegistry.for_models_dir(detector, models_dir)
+    return TargetRegistry.create(detector, state_dir=models_dir)
 
 
 def _png(image: np.ndarray) -> bytes:
@@ -194,7 +194,7 @@ def test_enrol_on_a_frame_and_find_the_person_in_others(
     # persisted, and loaded at start-up
     saved = load_model(models_dir / "targets" / "navy.json")
     assert saved.provenance["examples"][0]["frame_id"] == f"{TARGET}#0"
-    reloaded = load_detector(models_dir)
+    reloaded = load_detector(models_dir, state_dir=models_dir)
     np.testing.assert_allclose(reloaded.targets["navy"].centres, result.model.centres, rtol=1e-8)
 
 
@@ -335,7 +335,9 @@ def _files(frames: list[Frame], masks: list[np.ndarray | None]) -> list[tuple[st
 def test_http_enrol_list_detect_delete_while_detecting(
     paint: Any, person_mask: np.ndarray, models_dir: Path
 ) -> None:
-    settings = Settings(zenoh_enabled=False, models_dir=models_dir, workers=2, max_inflight=8)
+    settings = Settings(
+        zenoh_enabled=False, models_dir=models_dir, state_dir=models_dir, workers=2, max_inflight=8
+    )
     frame, later = paint(TARGET), paint(TARGET_LATER, 1)
     fields = {"intrinsics": _intrinsics(frame)}
     detect_files = _files([later], [None])
@@ -393,7 +395,7 @@ def test_http_enrol_list_detect_delete_while_detecting(
 
 @pytest.mark.shared_data
 def test_http_bad_enrolments_get_clear_4xx(paint: Any, person_mask: np.ndarray, models_dir: Path) -> None:
-    settings = Settings(zenoh_enabled=False, models_dir=models_dir)
+    settings = Settings(zenoh_enabled=False, models_dir=models_dir, state_dir=models_dir)
     frame = paint(TARGET)
     fields = {"intrinsics": _intrinsics(frame)}
     good = _files([frame], [person_mask])
@@ -541,7 +543,7 @@ def test_recent_frames_are_bounded_by_count_and_bytes(detector: Detector, depth_
 def test_enrol_by_reference_matches_enrol_by_upload(
     detector: Detector, paint: Any, person_mask: np.ndarray, models_dir: Path
 ) -> None:
-    registry = TargetRegistry.for_models_dir(detector, models_dir, recent=RecentFrames(8))
+    registry = TargetRegistry.create(detector, state_dir=models_dir, recent=RecentFrames(8))
     assert registry.recent is not None
     frames = [paint(TARGET, seed) for seed in range(3)]
     for f in frames:
@@ -565,7 +567,7 @@ def test_http_enrol_by_reference_of_a_domain_not_judged_human(paint: Any, models
     doc = json.loads(path.read_text())
     doc["threshold"] = 1.0
     path.write_text(json.dumps(doc))
-    settings = Settings(zenoh_enabled=False, models_dir=models_dir)
+    settings = Settings(zenoh_enabled=False, models_dir=models_dir, state_dir=models_dir)
     frame = paint(TARGET)
     with ThreadServer(create_app(settings)) as server, httpx.Client(base_url=server.url, timeout=30) as http:
         r = http.post(
@@ -588,7 +590,9 @@ def _refs(*examples: tuple[str, str, int], negatives: Any = None, **extra: Any) 
 
 @pytest.mark.shared_data
 def test_http_enrol_by_reference_then_the_next_frame_carries_the_target(paint: Any, models_dir: Path) -> None:
-    settings = Settings(zenoh_enabled=False, models_dir=models_dir, enrol_cache_frames=3)
+    settings = Settings(
+        zenoh_enabled=False, models_dir=models_dir, state_dir=models_dir, enrol_cache_frames=3
+    )
     frame = paint(TARGET)
     fields = {"intrinsics": _intrinsics(frame)}
     with ThreadServer(create_app(settings)) as server, httpx.Client(base_url=server.url, timeout=30) as http:
@@ -685,7 +689,7 @@ def test_zenoh_enrol_by_reference_from_a_robots_frames(
     detector: Detector, paint: Any, models_dir: Path
 ) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    registry = TargetRegistry.for_models_dir(detector, models_dir, recent=RecentFrames(4))
+    registry = TargetRegistry.create(detector, state_dir=models_dir, recent=RecentFrames(4))
     options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
     results: queue.Queue[dict[str, Any]] = queue.Queue()
     with ZenohFront(detector, options, targets=registry):
@@ -744,7 +748,7 @@ def test_cli_enrol(
     cv2.imwrite(str(tmp_path / "c.png"), frame.color[:, :, ::-1])
     cv2.imwrite(str(tmp_path / "m.png"), person_mask.astype(np.uint8) * 255)
     cv2.imwrite(str(tmp_path / "empty.png"), np.zeros(frame.shape, np.uint8))
-    common = ["--intrinsics", _intrinsics(frame), "--models", str(models_dir)]
+    common = ["--intrinsics", _intrinsics(frame), "--models", str(models_dir), "--state-dir", str(models_dir)]
     files = ["--depth", str(tmp_path / "d.png"), "--color", str(tmp_path / "c.png")]
     assert cli.main(["enrol", "navy", *files, "--mask", str(tmp_path / "m.png"), *common]) == 0
     assert "target navy enrolled: 1 positive(s)" in capsys.readouterr().out

@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import Any
 
 import service.targets
-from service.targets.negatives import _REPO_MODELS, GENERIC_NEGATIVES_FILE, build_generic_negatives
+from service.core.loading import source_models_dir
+from service.targets.negatives import GENERIC_NEGATIVES_FILE, build_generic_negatives
 
 
 def _write_json_atomic(data: Any, path: Path) -> None:
@@ -39,14 +40,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     build.add_argument("--data", help="data directory (default: $FCM_PEOPLE_DATA or ../shared/data)")
     build.add_argument("--prefix", default="FudanPed", help="image name prefix to take persons from")
-    build.add_argument("--out", default=str(_REPO_MODELS / GENERIC_NEGATIVES_FILE))
+    build.add_argument(
+        "--out", help="file to write (default: the source checkout's models/generic_negatives.json)"
+    )
     args = parser.parse_args(argv)
     from service.datasets import data_root
 
     data = data_root(args.data)
+    checkout = source_models_dir()
+    if args.out is None and checkout is None:
+        parser.error("--out is required outside a source checkout (the installed models are read only)")
+    out = Path(args.out) if args.out else Path(str(checkout)) / GENERIC_NEGATIVES_FILE
     negatives = build_generic_negatives(data, prefix=args.prefix)
-    _write_json_atomic(negatives, Path(args.out))
-    print(f"wrote {len(negatives['ids'])} histograms to {args.out}")
+    _write_json_atomic(negatives, out)
+    print(f"wrote {len(negatives['ids'])} histograms to {out}")
     return 0
 
 

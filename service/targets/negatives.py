@@ -16,6 +16,7 @@ import numpy as np
 from service.core.colour import fuzzy_colour_histogram
 from service.core.config import DetectorConfig
 from service.core.detector import colour_lut
+from service.core.loading import default_models_dir
 from service.core.models import (
     ModelError,
     colour_feature_spec,
@@ -23,7 +24,6 @@ from service.core.models import (
 
 GENERIC_NEGATIVES_FORMAT = "fcm-people/colour-histograms"
 GENERIC_NEGATIVES_FILE = "generic_negatives.json"
-_REPO_MODELS = Path(__file__).resolve().parents[2] / "models"
 
 
 
@@ -77,8 +77,8 @@ def load_generic_negatives(path: str | Path, config: DetectorConfig | None = Non
 
 
 def shipped_generic_negatives(models_dir: Path | None = None) -> Path | None:
-    """``<models_dir>/generic_negatives.json``, else the repository's ``models/`` one, else None."""
-    for folder in (models_dir, _REPO_MODELS):
+    """``<models_dir>/generic_negatives.json``, else the shipped one, else None."""
+    for folder in (models_dir, default_models_dir()):
         if folder is not None and (folder / GENERIC_NEGATIVES_FILE).is_file():
             return folder / GENERIC_NEGATIVES_FILE
     return None

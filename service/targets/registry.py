@@ -69,7 +69,7 @@ def enrolment_to_dict(result: EnrolmentResult) -> dict[str, Any]:
 
 
 class TargetRegistry:
-    """The service's current detector and its enrolled targets (``<models>/targets/*.json``).
+    """The service's current detector and its enrolled targets (``<state>/targets/*.json``).
 
     ``listeners`` are called with each new detector, after its profile file is written (or
     removed), under the registry's lock, so they see the detectors in order.  Targets that did
@@ -80,7 +80,7 @@ class TargetRegistry:
     def __init__(
         self,
         detector: Detector,
-        models_dir: Path,
+        state_dir: Path,
         *,
         generic: GenericNegatives | None = None,
         listeners: Sequence[Callable[[Detector], None]] = (),
@@ -88,21 +88,26 @@ class TargetRegistry:
     ) -> None:
         self._detector = detector
         self.recent = recent  # the recently detected frames, for enrolment by reference
-        self.directory = targets_dir(Path(models_dir))
+        self.directory = targets_dir(Path(state_dir))
         self.generic = generic
         self._listeners = list(listeners)
         self._lock = threading.Lock()
         self.fixed = frozenset(n for n in detector.targets if not self.path(n).is_file())
 
     @classmethod
-    def for_models_dir(
-        cls, detector: Detector, models_dir: Path, *, recent: RecentFrames | None = None
+    def create(
+        cls,
+        detector: Detector,
+        *,
+        state_dir: Path,
+        models_dir: str | Path | None = None,
+        recent: RecentFrames | None = None,
     ) -> TargetRegistry:
-        """A registry with the generic negatives found for ``models_dir``
-        (:func:`shipped_generic_negatives`)."""
-        path = shipped_generic_negatives(models_dir)
+        """A registry writing its profiles to ``state_dir/targets/``, with the generic negatives
+        found for ``models_dir`` (:func:`shipped_generic_negatives`)."""
+        path = shipped_generic_negatives(None if models_dir is None else Path(models_dir))
         generic = None if path is None else load_generic_negatives(path, detector.config)
-        return cls(detector, models_dir, generic=generic, recent=recent)
+        return cls(detector, Path(state_dir), generic=generic, recent=recent)
 
     @property
     def detector(self) -> Detector:
