@@ -56,7 +56,8 @@ __all__ = [
 _SOURCE_HELP = (
     f"{'|'.join(b for b in BACKENDS if b != 'replay')}|replay:PATH; a device or recording may follow "
     "a colon (realsense:SERIAL, realsense:x.bag, k4a:1, k4a:x.mkv, openni:x.oni); PATH is a session "
-    "directory, depth/colour images, PCD files, or a .bag/.mkv/.oni"
+    "directory, depth/colour images, PCD files, or a .bag/.mkv/.oni; rosbag:PATH replays ROS topics "
+    "(rosbag2 .db3/.mcap, ROS 1 .bag) with --depth-topic"
 )
 
 
@@ -82,6 +83,9 @@ def _add_source_args(parser: argparse.ArgumentParser) -> None:
         "--depth-unit-mm", type=float, default=1.0, help="image files: millimetres per depth unit (TUM: 0.2)"
     )
     src.add_argument("--no-color", dest="color", action="store_false", help="depth only")
+    src.add_argument("--depth-topic", help="rosbag: depth image topic (16UC1 mm or 32FC1 m)")
+    src.add_argument("--color-topic", help="rosbag: colour topic registered to the depth (rgb8/bgr8)")
+    src.add_argument("--camera-info-topic", help="rosbag: the depth's camera_info (default: beside it)")
 
 
 def add_client_parsers(subparsers: Any) -> None:
@@ -187,6 +191,9 @@ def _open(args: argparse.Namespace) -> BaseSource:
         "intrinsics": intrinsics,
         "depth_unit_mm": args.depth_unit_mm,
         "color": args.color,
+        "depth_topic": args.depth_topic,
+        "color_topic": args.color_topic,
+        "camera_info_topic": args.camera_info_topic,
     }
     return open_source(args.source, **options)
 

@@ -15,11 +15,13 @@
    (``service.processes.DetectionProcesses``, each loading its own detector; a registry
    listener bumps their target-set version after each enrolment), before any Zenoh session,
 3. starts the Zenoh front end (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is
-   off: it is imported only then, so an HTTP-only service never imports zenoh,
+   off: it is imported only then, so an HTTP-only service never imports zenoh; with ROS 2
+   robots configured (``ros2*`` settings), the ROS 2 front end (``service.ros2.Ros2Front``)
+   starts on the same session,
 4. when the app owns its process (``run``), moves the objects of start-up out of the garbage
    collector's way (``service.memory.freeze_startup_objects``),
-5. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
-   stopped pool), the detection processes and the detection pool.
+5. on shutdown closes the ROS 2 front end, then the Zenoh front end (before anything else, so no
+   callback runs on a stopped pool), the detection processes and the detection pool.
 
 ``run(settings)`` configures logging, keeps the freed heap between frames
 (``service.memory``) and serves the app with uvicorn (one process; Zenoh must not be opened
@@ -135,6 +137,21 @@ def _start_zenoh(state: ServiceState) -> Any:
     return front
 
 
+def _start_ros2(state: ServiceState) -> Any:
+    from service.ros2 import Ros2Front, Ros2Options
+
+    front = state.zenoh
+    return Ros2Front(
+        front.session,
+        state.detector,
+        Ros2Options.from_settings(state.settings),
+        state.metrics,
+        targets=state.targets,
+        processes=state.processes,
+        floors=front.floors,
+    ).start()
+
+
 @contextlib.asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     state: ServiceState = app.state.service
@@ -161,11 +178,16 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if settings.zenoh_enabled:
             state.zenoh = await asyncio.to_thread(_start_zenoh, state)
             log.info("Zenoh front end started (key prefix %s)", settings.key_prefix)
+            if settings.ros2_enabled:  # on the same session (service/ros2/)
+                state.ros2 = await asyncio.to_thread(_start_ros2, state)
         if app.state.owns_process:
             freeze_startup_objects()
         yield
     finally:
         state.not_ready_reason = "shutting down"
+        if state.ros2 is not None:  # before the session it uses closes
+            await asyncio.to_thread(state.ros2.close)
+            state.ros2 = None
         if state.zenoh is not None:
             await asyncio.to_thread(state.zenoh.close)
             state.zenoh = None

@@ -11,6 +11,7 @@
     fcm-people targets --to http://HOST:PORT | zenoh [--delete NAME]
     fcm-people serve [--host 127.0.0.1] [--port 8000] [--mode peer|client|router] [--connect E]
         [--listen E] [--config ZENOH.json5] [--no-zenoh] [--models DIR] ...   (flags override FCM_PEOPLE_*)
+        [--ros2 NAME[=NAMESPACE] ... | --ros2-config ROBOTS.json | --ros2-discover] [--ros2-domain-id N] ...
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from service.cli_arguments import add_floor_arguments, add_model_arguments
+from service.cli_arguments import add_floor_arguments, add_model_arguments, add_ros2_arguments
 from service.core.frame import FloorPlane, Frame, FrameError, Intrinsics
 from service.core.models import ModelError
 
@@ -222,6 +223,15 @@ _SERVE_FLAGS = {
     "max_inflight": "max_inflight",
     "log_level": "log_level",
     "log_format": "log_format",
+    "ros2": "ros2",
+    "ros2_config": "ros2_config",
+    "ros2_discover": "ros2_discover",
+    "ros2_domain_id": "ros2_domain_id",
+    "ros2_distro": "ros2_distro",
+    "ros2_depth_topic": "ros2_depth_topic",
+    "ros2_color_topic": "ros2_color_topic",
+    "ros2_camera_info_topic": "ros2_camera_info_topic",
+    "ros2_slop": "ros2_slop_s",
 }
 
 
@@ -279,6 +289,7 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
         help="detection worker processes (0: detect in the threads; default from the settings)",
     )
     limits.add_argument("--max-inflight", type=int, help="HTTP detections admitted at once (default 8)")
+    add_ros2_arguments(serve)
     logs = serve.add_argument_group("logs")
     logs.add_argument("--log-level", help="DEBUG, INFO (default), WARNING or ERROR")
     logs.add_argument("--log-format", choices=["text", "json"], help="text (default) or json lines")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["add_floor_arguments", "add_model_arguments"]
+__all__ = ["add_floor_arguments", "add_model_arguments", "add_ros2_arguments"]
 
 
 def add_floor_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,3 +30,33 @@ def add_model_arguments(parser: argparse.ArgumentParser, *, target: bool = True)
     )
     if target:
         parser.add_argument("--target", help="target colour model file")
+
+
+def add_ros2_arguments(parser: argparse.ArgumentParser) -> None:
+    """``serve``'s ROS 2 flags (docs/ros2.md); unset flags keep the FCM_PEOPLE_ROS2_* values."""
+    ros2 = parser.add_argument_group("ROS 2 robots over rmw_zenoh (docs/ros2.md)")
+    ros2.add_argument(
+        "--ros2",
+        action="append",
+        metavar="NAME[=NAMESPACE]",
+        help="serve a ROS 2 robot: its camera topics in NAMESPACE (default /); repeatable",
+    )
+    ros2.add_argument("--ros2-config", help="JSON file of robots and their topics")
+    ros2.add_argument(
+        "--ros2-discover",
+        action="store_const",
+        const=True,
+        help="also serve every namespace whose depth topic a ROS 2 node publishes",
+    )
+    ros2.add_argument("--ros2-domain-id", type=int, help="ROS domain id (default $ROS_DOMAIN_ID or 0)")
+    ros2.add_argument(
+        "--ros2-distro",
+        choices=["humble", "jazzy", "kilted", "rolling"],
+        help="the robots' distribution (default jazzy; humble: no type hashes in keys)",
+    )
+    ros2.add_argument("--ros2-depth-topic", help="depth image topic, relative to the namespace")
+    ros2.add_argument("--ros2-color-topic", help="registered colour topic ('' for none)")
+    ros2.add_argument("--ros2-camera-info-topic", help="the depth image's camera_info topic")
+    ros2.add_argument(
+        "--ros2-slop", type=float, help="largest depth-colour stamp difference, s (default 0.05)"
+    )

@@ -55,6 +55,39 @@ class Settings(BaseSettings):
     zenoh_config: Path | None = Field(None, description="Zenoh JSON5 configuration file")
     key_prefix: str = Field("fcm", description="key expressions are <prefix>/<robot>/frame etc.")
 
+    # ROS 2 robots over rmw_zenoh (service/ros2/, docs/ros2.md); on the Zenoh session above
+    ros2: EndpointList = Field(
+        default_factory=list, description="ROS 2 robots, NAME or NAME=NAMESPACE (comma-separated)"
+    )
+    ros2_config: Path | None = Field(None, description="JSON file of ROS 2 robots and their topics")
+    ros2_discover: bool = Field(False, description="also serve robots found from rmw_zenoh liveliness tokens")
+    ros2_domain_id: int = Field(
+        0,
+        ge=0,
+        le=232,
+        validation_alias=AliasChoices("FCM_PEOPLE_ROS2_DOMAIN_ID", "ROS_DOMAIN_ID"),
+        description="ROS domain id ($ROS_DOMAIN_ID is also read)",
+    )
+    ros2_distro: Literal["humble", "jazzy", "kilted", "rolling"] = Field(
+        "jazzy", description="the robots' ROS 2 distribution: humble publishes without type hashes"
+    )
+    ros2_depth_topic: str = Field(
+        "camera/camera/aligned_depth_to_color/image_raw", description="depth image, 16UC1 mm or 32FC1 m"
+    )
+    ros2_color_topic: str = Field(
+        "camera/camera/color/image_raw", description="colour registered to depth, rgb8/bgr8 ('': none)"
+    )
+    ros2_camera_info_topic: str = Field(
+        "camera/camera/aligned_depth_to_color/camera_info", description="the depth image's camera_info"
+    )
+    ros2_detections_topic: str = Field(
+        "fcm_people/detections", description="vision_msgs/Detection2DArray out"
+    )
+    ros2_domains_topic: str = Field("fcm_people/domains", description="fcm_people_msgs/PersonDomainArray out")
+    ros2_slop_s: float = Field(
+        0.05, ge=0, le=5, description="largest depth-colour stamp difference of a pair, s"
+    )
+
     # limits
     max_body_bytes: int = Field(16 * MIB, ge=1024, le=1024 * MIB, description="largest HTTP body")
     max_frame_pixels: int = Field(4096 * 4096, ge=4, le=1 << 28, description="largest H * W of a frame")
@@ -116,7 +149,7 @@ class Settings(BaseSettings):
     log_level: LogLevel = "INFO"
     log_format: LogFormat = Field("text", description="text, or json (one object per line)")
 
-    @field_validator("zenoh_connect", "zenoh_listen", mode="before")
+    @field_validator("zenoh_connect", "zenoh_listen", "ros2", mode="before")
     @classmethod
     def _split_endpoints(cls, value: object) -> object:
         if isinstance(value, str):
@@ -174,12 +207,21 @@ class Settings(BaseSettings):
             raise ValueError(f"target: model file {self.target} not found")
         if self.zenoh_config is not None and not self.zenoh_config.is_file():
             raise ValueError(f"zenoh_config: {self.zenoh_config} is not a file")
+        if self.ros2_config is not None and not self.ros2_config.is_file():
+            raise ValueError(f"ros2_config: {self.ros2_config} is not a file")
+        if self.ros2_enabled and not self.zenoh_enabled:
+            raise ValueError("ros2: ROS 2 robots are served over Zenoh; drop --no-zenoh")
         if self.max_inflight < self.workers:
             raise ValueError(
                 f"max_inflight ({self.max_inflight}) must be at least workers ({self.workers}; by "
                 "default one per detection process), or some threads never get work"
             )
         return self
+
+    @property
+    def ros2_enabled(self) -> bool:
+        """Robots are configured or discovered: the ROS 2 front end runs."""
+        return bool(self.ros2) or self.ros2_config is not None or self.ros2_discover
 
     def zenoh_json5_overrides(self) -> list[tuple[str, str]]:
         """``(key, json5 value)`` pairs to ``insert_json5`` into the Zenoh config, as zenoh's tools do.

@@ -427,6 +427,11 @@ class ZenohFront:
     # -- life cycle --------------------------------------------------------------------------
 
     @property
+    def session(self) -> zenoh.Session | None:
+        """The open session (None before ``start`` and after ``close``), shared with the ROS 2 front end."""
+        return self._session
+
+    @property
     def is_up(self) -> bool:
         """The session is open, the subscriber and queryable are declared, the workers run."""
         session = self._session

@@ -13,6 +13,7 @@ spec           source                                           driver (install)
 ``kinect1``    Kinect v1, registered depth                      ``apt-get install libfreenect-dev``
 ``openni``     OpenNI2 devices, depth-to-colour registration    ``apt-get install libopenni2-0``
 ``replay:P``   session dir, image pairs, PCD, .bag, .mkv, .oni  (none; PCD: the full install)
+``rosbag:P``   ROS bag: rosbag2 .db3/.mcap, ROS 1 .bag topics   ``pip install rosbags``
 =============  ===============================================  ==================================
 
 A spec may name a device or a recording after a colon: ``realsense:SERIAL``,
@@ -121,6 +122,11 @@ def open_source(spec: str, **options: Any) -> BaseSource:
             raise CaptureError("replay: give a path, as replay:PATH")
         keys = ("intrinsics", "fps", "realtime", "loop", "depth_unit_mm", "color")
         return open_replay(arg, frames=frames, **{k: options[k] for k in keys if k in options})
+    if kind == "rosbag":  # ROS topics of any bag (client.capture.rosbag); replay:x.bag is RealSense's
+        from .rosbag import RosbagSource
+
+        wanted = ("depth_topic", "color_topic", "camera_info_topic", "color", "realtime", "fps", "loop")
+        return RosbagSource(arg, frames=frames, **{k: options[k] for k in wanted if k in options})
     if kind == "realsense":
         from .realsense import RealSenseSource
 
@@ -157,5 +163,5 @@ def open_source(spec: str, **options: Any) -> BaseSource:
         return OpenNISource(uri=arg or None, color=color, frames=frames)
     raise CaptureError(
         f"unknown source {spec!r}",
-        f"expected one of {', '.join(b for b in BACKENDS if b != 'replay')} or replay:PATH",
+        f"expected one of {', '.join(b for b in BACKENDS if b != 'replay')}, replay:PATH or rosbag:PATH",
     )

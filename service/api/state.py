@@ -31,6 +31,7 @@ class ServiceState:
     zenoh: Any = None  # service.zenoh_front.ZenohFront when enabled and started
     targets: Any = None  # service.targets.TargetRegistry: swaps ``detector`` on enrolment
     processes: Any = None  # service.processes.DetectionProcesses when detect_processes > 0
+    ros2: Any = None  # service.ros2.Ros2Front when ROS 2 robots are configured
     not_ready_reason: str = "models are loading"
 
     def readiness(self) -> str | None:
