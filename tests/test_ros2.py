@@ -429,3 +429,68 @@ def test_bad_input_is_logged_never_fatal(
     )
     assert any(d["is_human"] for d in want["domains"])
     check_detections(array, want)
+
+
+def test_robots_are_discovered_from_liveliness(detector: Any) -> None:
+    endpoint = free_endpoint()
+    options = ZenohOptions(
+        mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, floor_tracking=False
+    )
+    with (
+        ZenohFront(detector, options) as front,
+        zenoh.open(zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)) as peer,
+    ):
+        assert front.session is not None
+        camera = keys.liveliness_token(
+            domain_id=0,
+            zid=str(peer.zid()),
+            node_id=0,
+            entity_id=5,
+            kind="MP",
+            namespace="/robot3/camera",
+            node="camera",
+            topic="/robot3/" + DEFAULT_TOPICS["depth_topic"],
+            ros_type="sensor_msgs/msg/Image",
+            type_hash=STORE.hash_rihs01("sensor_msgs/msg/Image"),
+            qos="2::,5:,:,:,,",
+        )
+        token = peer.liveliness().declare_token(camera)
+        with Ros2Front(front.session, detector, Ros2Options(discover=True)) as ros2:
+            deadline = time.monotonic() + WAIT
+            while "robot3" not in ros2.robots and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert ros2.robots["robot3"].config.detections_topic == "/robot3/fcm_people/detections"
+        token.undeclare()
+
+
+def test_settings_and_serve_flags() -> None:
+    from service.cli import build_parser
+    from service.settings import Settings
+
+    settings = Settings(ros2="tb4=/robot1,tb5", ros2_color_topic="", zenoh_enabled=True)
+    opts = Ros2Options.from_settings(settings)
+    assert [r.name for r in opts.robots] == ["tb4", "tb5"] and opts.robots[0].color_topic is None
+    assert settings.ros2_enabled and not Settings().ros2_enabled
+    with pytest.raises(ValueError, match="drop --no-zenoh"):
+        Settings(ros2=["tb4"], zenoh_enabled=False)
+    args = build_parser().parse_args(["serve", "--ros2", "a=/x", "--ros2", "b", "--ros2-domain-id", "3"])
+    assert args.ros2 == ["a=/x", "b"] and args.ros2_domain_id == 3 and args.ros2_discover is None
+
+
+def test_serve_runs_the_ros2_front_end(tmp_path: Path) -> None:
+    from servers import ServeProcess, zenoh_config_file
+
+    args = [
+        "--listen",
+        free_endpoint(),
+        "--config",
+        str(zenoh_config_file(tmp_path)),
+        "--ros2",
+        "tb4=/robot1",
+    ]
+    with ServeProcess(args) as server:
+        pass
+    assert server.returncode == 0, server.output
+    assert "ROS 2 robot tb4: depth /robot1/camera/camera/aligned_depth_to_color/image_raw" in server.output
+    assert "0/robot1/fcm_people/detections/vision_msgs::msg::dds_::Detection2DArray_/RIHS01_" in server.output
+    assert "ROS 2 front end closed" in server.output

@@ -277,13 +277,12 @@ class Ros2Front:
             robot.publishers[name] = _Publisher(publisher, keys.gid_of(announced))
             robot.entities.append(liveliness.declare_token(announced))
         log.info(
-            "ROS 2 robot %s: depth %s, colour %s, camera_info %s -> %s, %s",
+            "ROS 2 robot %s: depth %s, colour %s, camera_info %s -> %s",
             config.name,
             config.depth_topic,
             config.color_topic or "none",
             config.camera_info_topic,
-            config.detections_topic,
-            config.domains_topic,
+            ", ".join(str(p.publisher.key_expr) for p in robot.publishers.values()),
         )
 
     def _on_token(self, sample: zenoh.Sample) -> None:
