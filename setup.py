@@ -3,9 +3,10 @@
 Everything else about the package is in ``pyproject.toml``; setuptools reads this file for the
 extension modules and for :class:`BuildWithModels`, which copies the repository's ``models/*.json``
 into the built package as ``service/models/`` (package data: a wheel, and the Docker image built
-from it, find them there; a source checkout or editable install reads ``models/`` itself).  ``pip install .`` and ``pip install -e .`` compile it, which needs a C
-compiler and the Python headers; without them the build stops with one message naming the
-Debian packages (``BuildKernel``).
+from it, find them there; a source checkout or editable install reads ``models/`` itself).
+``pip install .`` and ``pip install -e .`` compile the kernels, which needs a C compiler and the
+Python headers; without them the build stops with one message naming the Debian packages
+(``BuildKernel``).
 """
 
 from __future__ import annotations
