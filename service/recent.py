@@ -14,7 +14,10 @@ with colour, what its fuzzy colour histogram needs:
   colour): 13 floats, no extra work;
 - otherwise a copy of the colour image inside the domain's box and the domain's mask there
   (the mask is already computed by detection); the histogram is computed at enrolment, the
-  same way detection computes it (:meth:`service.core.detector.Detector.colour_histogram`).
+  same way detection computes it (:meth:`service.core.detector.Detector.colour_histogram`);
+- for the ``parts`` target method (``DetectorConfig.target_method``, what enrolment learns),
+  the same with the body-part features when detection computed them, else the body-part labels (uint8, one byte a pixel of the box) beside the
+  copy, from which enrolment computes them (:meth:`~service.core.detector.Detector.domain_part_features`).
   Entries are never changed once cached.
 
 Computing every human histogram eagerly would cost about 1.9 ms per 47k-pixel person per frame
@@ -61,10 +64,12 @@ class CachedDomain:
     histogram: np.ndarray | None = None
     crop: np.ndarray | None = None  # (h, w, 3) uint8 colour of the domain's box, a copy
     mask: np.ndarray | None = None  # (h, w) bool, the domain inside its box
+    part_features: np.ndarray | None = None  # the body-part features, when detection computed them
+    part_labels: np.ndarray | None = None  # (h, w) uint8 body parts (with ``crop``) otherwise
 
     @property
     def nbytes(self) -> int:
-        arrays = (self.histogram, self.crop, self.mask)
+        arrays = (self.histogram, self.crop, self.mask, self.part_features, self.part_labels)
         return _DOMAIN_OVERHEAD + sum(a.nbytes for a in arrays if a is not None)
 
 
@@ -88,14 +93,21 @@ def cached_frame(robot: str, frame: Frame, analysis: Analysis) -> CachedFrame:
     colour = frame.color
     domains: list[CachedDomain] = []
     for i, domain in enumerate(analysis.detection.domains):
-        histogram = crop = mask = None
+        histogram = crop = mask = parts = labels = None
         if domain.is_human and colour is not None:
             histogram = analysis.histograms[i] if analysis.histograms else None
-            if histogram is None:
+            parts = analysis.part_features[i] if analysis.part_features else None
+            needed = parts if analysis.target_method == "parts" else histogram
+            if needed is None:  # what enrolment of the detector's method needs, from the box
                 x0, y0, x1, y1 = domain.box
                 crop = np.array(colour[y0 : y1 + 1, x0 : x1 + 1], dtype=np.uint8, copy=True)
                 mask = analysis.masks[i]
-        domains.append(CachedDomain(domain.human, domain.is_human, domain.pixel_count, histogram, crop, mask))
+                labels = None if parts is not None or not analysis.part_labels else analysis.part_labels[i]
+        domains.append(
+            CachedDomain(
+                domain.human, domain.is_human, domain.pixel_count, histogram, crop, mask, parts, labels
+            )
+        )
     return CachedFrame(robot, frame.frame_id, colour is not None, tuple(domains))
 
 

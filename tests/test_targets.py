@@ -552,10 +552,10 @@ def test_enrol_by_reference_matches_enrol_by_upload(
     np.testing.assert_allclose(by_ref.model.centres, uploaded.model.centres, rtol=1e-9)
     record = by_ref.model.provenance["examples"][0]
     assert record["selected_by"] == "reference" and record["robot"] == "r1" and record["domain_id"] == 0
-    # with a target loaded, detection's own histograms are kept (13 floats, no colour box)
+    # with a target loaded, detection's own features are kept (32 floats, no colour box)
     f = paint(TARGET_LATER, 1)
     kept = registry.recent.keep("r1", f, registry.detector.detect_kept(f))
-    assert kept is not None and kept.domains[0].histogram is not None and kept.domains[0].crop is None
+    assert kept is not None and kept.domains[0].part_features is not None and kept.domains[0].crop is None
     assert kept.nbytes < 2 * ENTRY_OVERHEAD
 
 

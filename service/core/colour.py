@@ -90,12 +90,18 @@ __all__ = [
     "CATEGORICAL_LAB",
     "CATEGORICAL_RGB",
     "DEFAULT_LUT_LEVELS",
+    "PART_FEATURES",
+    "PART_NAMES",
     "build_membership_lut",
+    "build_part_table",
     "ciede2000",
     "colour_memberships",
     "domain_colour_histogram",
     "fuzzy_colour_histogram",
     "lut_flat_index",
+    "part_features",
+    "part_labels",
+    "pixels_part_features",
     "srgb_to_lab",
 ]
 
@@ -709,3 +715,157 @@ def domain_colour_histogram(
         return int(filled)
 
     return _summed_rows(gather, K, table_flat.dtype)
+
+
+# --------------------------------------------------------------------------------------------
+# Body parts: the paper's histogram and the mean L*a*b* of the upper and the lower body
+# --------------------------------------------------------------------------------------------
+
+PART_NAMES: Final[tuple[str, ...]] = ("upper", "lower")
+"""The body parts of :func:`part_labels`, in feature order."""
+
+PART_FEATURES: Final[int] = _N_COLOURS + 3
+"""Features per part: the 13 bins of §4.1, then mean L*, a*, b* (each / 100, times a weight)."""
+
+
+def build_part_table(
+    levels: int = DEFAULT_LUT_LEVELS,
+    m: float = 2.0,
+    *,
+    lab_weight: float = 3.0,
+    lut: NDArray[np.floating] | None = None,
+) -> NDArray[np.float32]:
+    """The membership table of :func:`build_membership_lut` with three more columns per cell:
+    ``lab_weight * (L*, a*, b*) / 100`` of the cell's centre colour.
+
+    Returns
+    -------
+    table : ndarray of float32, shape (levels, levels, levels, 16)
+        Gathered and averaged over a part's pixels it gives that part's fuzzy colour histogram
+        (the first 13 columns, the same numbers as :func:`fuzzy_colour_histogram` with ``lut``)
+        and its weighted mean L*a*b*.  ``lut`` (the membership table for ``m``) saves building it.
+    """
+    levels = _check_levels(levels)
+    memberships = build_membership_lut(levels, m) if lut is None else _check_lut(lut)
+    if memberships.shape[0] != levels:
+        raise ValueError(f"lut: {memberships.shape[0]} levels, expected {levels}")
+    centres = (256.0 * (np.arange(levels) + 0.5) / levels - 0.5) / 255.0
+    grid_r, grid_g, grid_b = np.meshgrid(centres, centres, centres, indexing="ij")
+    RGB = np.stack([grid_r.ravel(), grid_g.ravel(), grid_b.ravel()], axis=-1)
+    lab = _srgb01_to_lab(RGB) * (float(lab_weight) / 100.0)
+    table = np.empty((levels**3, PART_FEATURES), dtype=np.float32)
+    table[:, :_N_COLOURS] = memberships.reshape(-1, _N_COLOURS)
+    table[:, _N_COLOURS:] = lab
+    return table.reshape(levels, levels, levels, PART_FEATURES)
+
+
+def part_labels(
+    fraction: NDArray[np.floating], mask: NDArray[np.bool_], bounds: tuple[float, float]
+) -> NDArray[np.uint8]:
+    """Each pixel's body part: 1 (upper body) where ``lower_top <= fraction < upper_top``, 2
+    (lower body) where ``fraction < lower_top``, 0 elsewhere (the head, and outside ``mask``).
+
+    ``fraction`` is the pixel's height as a fraction of the person's (0 at the floor, 1 at the
+    top of the head); ``bounds`` is ``(lower_top, upper_top)``, e.g. ``(0.5, 0.85)``: the hips
+    and the neck of an adult (about 0.52 and 0.87 of the stature).
+    """
+    lower_top, upper_top = bounds
+    labels = np.zeros(mask.shape, dtype=np.uint8)
+    labels[mask & (fraction >= lower_top) & (fraction < upper_top)] = 1
+    labels[mask & (fraction < lower_top)] = 2
+    return labels
+
+
+_MIN_PART_PIXELS: Final[int] = 20
+
+
+def part_features(
+    colour: NDArray[np.uint8],
+    box: tuple[int, int, int, int],
+    labels: NDArray[np.uint8],
+    table: NDArray[np.floating],
+) -> NDArray[np.float64]:
+    """The part features of one domain: for each part of :data:`PART_NAMES`, the mean of the
+    ``table`` rows (:func:`build_part_table`) of its pixels, concatenated.
+
+    Parameters
+    ----------
+    colour : ndarray of uint8, shape (H, W, 3)
+        The frame's colour image (sRGB, registered to the depth).
+    box : (x0, y0, x1, y1)
+        The domain's inclusive pixel box.
+    labels : ndarray of uint8, shape (y1 - y0 + 1, x1 - x0 + 1)
+        :func:`part_labels` of the domain inside the box (0 = not in a part).
+
+    Returns
+    -------
+    features : ndarray of float64, shape (2 * 16,)
+        A part with fewer than 20 pixels (a person cut by the view) takes the features of all
+        the labelled pixels, so that it is still compared with something of the same person.
+    """
+    x0, y0, x1, y1 = box
+    image = _check_rgb(colour, "colour")
+    crop = image[y0 : y1 + 1, x0 : x1 + 1]
+    if image.ndim != 3 or labels.shape != crop.shape[:2] or labels.dtype != np.uint8:
+        raise ValueError(
+            f"colour must be (H, W, 3) and labels uint8 of the box's shape {crop.shape[:2]}, got "
+            f"{image.shape} and {labels.dtype} {labels.shape}"
+        )
+    flat = np.ascontiguousarray(np.asarray(table, dtype=np.float32).reshape(-1, PART_FEATURES))
+    levels = round(flat.shape[0] ** (1.0 / 3.0))
+    shift = 8 - (levels.bit_length() - 1) if levels & (levels - 1) == 0 else -1
+    crop_c = np.ascontiguousarray(crop)
+    sums, counts = [], []
+    for part in range(1, len(PART_NAMES) + 1):
+        inside = np.ascontiguousarray(labels == part).view(np.uint8)
+        K = int(np.count_nonzero(inside))
+        counts.append(K)
+        sums.append(_masked_sum(crop_c, inside, flat, levels, shift, K))
+    total = sum(counts)
+    if total == 0:
+        raise ValueError("labels: the domain has no pixel in any body part")
+    out = []
+    for s, K in zip(sums, counts, strict=True):
+        out.append(s / K if K >= _MIN_PART_PIXELS else sum(sums) / total)
+    return np.concatenate(out)
+
+
+def _masked_sum(
+    crop: NDArray[np.uint8],
+    inside: NDArray[np.uint8],
+    flat: NDArray[np.floating],
+    levels: int,
+    shift: int,
+    K: int,
+) -> NDArray[np.float64]:
+    if K == 0:
+        return np.zeros(flat.shape[1], dtype=np.float64)
+    if shift < 0:
+        rows = flat[lut_flat_index(crop[inside.view(bool)], levels=levels)]
+        return rows.sum(axis=0, dtype=np.float64)
+    chunk = min(K, _GATHER_CHUNK)
+    rows = np.empty((chunk, flat.shape[1]), dtype=flat.dtype)
+    ones = np.ones(chunk, dtype=flat.dtype)
+    total = np.zeros(flat.shape[1], dtype=np.float64)
+    position, done = 0, 0
+    while done < K:
+        position, filled = _colour.gather_masked_rows(crop, inside, flat, levels, shift, position, rows)
+        total += ones[:filled] @ rows[:filled]
+        done += int(filled)
+        if filled == 0:
+            break
+    return total
+
+
+def pixels_part_features(
+    pixels: NDArray[np.uint8], fraction: NDArray[np.floating], table: NDArray[np.floating],
+    bounds: tuple[float, float],
+) -> NDArray[np.float64]:
+    """:func:`part_features` of ``(K, 3)`` sRGB pixels whose height fractions are ``fraction``
+    ``(K,)`` (for people without depth, e.g. PennFudan masks, with image rows as heights)."""
+    RGB = _check_rgb(pixels, "pixels")
+    fraction = np.asarray(fraction, dtype=np.float64)
+    if RGB.ndim != 2 or fraction.shape != RGB.shape[:1]:
+        raise ValueError(f"pixels (K, 3) and fraction (K,) expected, got {RGB.shape} and {fraction.shape}")
+    labels = part_labels(fraction[:, None], np.ones((len(RGB), 1), bool), bounds)
+    return part_features(RGB[:, None, :], (0, 0, 0, len(RGB) - 1), labels, table)

@@ -120,6 +120,16 @@ class DetectorConfig:
     colour_fuzziness: float = 2.0
     target_fuzziness: float = 2.0
     target_threshold: float = 0.65
+    # What enrolment learns a target from (detection scores each target by its own model's
+    # feature, so profiles of either kind work side by side).  "paper": one fuzzy colour
+    # histogram of the whole domain, FCM c = 2 (§4.1, §5.1).  "parts": the histogram and the
+    # mean L*a*b* of the upper and of the lower body (``target_parts``: hips and neck as
+    # fractions of the person's height above the floor), every example kept as a prototype
+    # and eq 8 between the nearest prototype and the nearest other person (service.targets;
+    # measured in docs/targets.md).
+    target_method: Literal["paper", "parts"] = "parts"
+    target_parts: tuple[float, float] = (0.5, 0.85)
+    target_lab_weight: float = 3.0
 
     def __post_init__(self) -> None:
         checks = [
@@ -200,6 +210,12 @@ class DetectorConfig:
             (self.target_fuzziness > 1, "target_fuzziness (m) must be > 1"),
             (0 <= self.human_threshold <= 1, "human_threshold must lie in [0, 1]"),
             (0 <= self.target_threshold <= 1, "target_threshold must lie in [0, 1]"),
+            (self.target_method in ("paper", "parts"), "target_method must be 'paper' or 'parts'"),
+            (
+                0 < self.target_parts[0] < self.target_parts[1] <= 1,
+                "target_parts must be (lower_top, upper_top) with 0 < lower_top < upper_top <= 1",
+            ),
+            (self.target_lab_weight >= 0, "target_lab_weight must be >= 0"),
         ]
         for ok, message in checks:
             if not ok:
@@ -225,6 +241,7 @@ class DetectorConfig:
             min_height_when_cut_m=None,
             min_width_when_cut_m=None,
             min_width_m=0.3,
+            target_method="paper",
         )
 
     def with_changes(self, **changes: Any) -> DetectorConfig:

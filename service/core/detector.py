@@ -9,7 +9,12 @@ Targets
 -------
 A detector holds any number of named target colour models (``targets``); every human domain
 of a frame with colour gets one fuzzy colour histogram and, from it, one eq 8 membership per
-target (a 13-feature, 2-centre closed form: microseconds per target).  A detector is
+target (a 13-feature, 2-centre closed form: microseconds per target).  Targets of the
+``parts`` method (``DetectorConfig.target_method``) are scored on the domain's body-part
+features instead (:func:`~service.core.colour.part_features`: the histogram and mean L*a*b* of
+the upper and the lower body, split by height above the floor, or by the domain's own extent
+when there is no floor): one membership and one per part.  Each feature is computed only when
+a loaded target needs it.  A detector is
 immutable: :meth:`Detector.with_targets` builds a new one sharing the shape model and the
 colour lookup table, so a service swaps one reference and a running detection never sees a
 half-changed target set.
@@ -27,7 +32,15 @@ from types import MappingProxyType
 import numpy as np
 
 from .candidates import person_candidates
-from .colour import build_membership_lut, domain_colour_histogram, fuzzy_colour_histogram
+from .colour import (
+    build_membership_lut,
+    build_part_table,
+    domain_colour_histogram,
+    fuzzy_colour_histogram,
+    part_features,
+    part_labels,
+    pixels_part_features,
+)
 from .config import DetectorConfig
 from .contour import outer_contour
 from .features import domain_shape_features, domains_shape_features
@@ -40,16 +53,28 @@ from .models import (
     TARGET_FORMAT,
     ClassifierModel,
     ModelError,
-    colour_feature_spec,
     load_model,
     shape_feature_spec,
+    target_feature_spec,
 )
 from .person_checks import person_checks
-from .results import Detection, Domain, FloorUsed, TargetMatch
+from .results import Detection, Domain, FloorUsed, PartMatch, TargetMatch
 
-__all__ = ["Analysis", "Detector", "Segmentation", "choose_floor", "colour_lut", "segment_frame"]
+__all__ = [
+    "PARTS_KIND",
+    "Analysis",
+    "Detector",
+    "Segmentation",
+    "choose_floor",
+    "colour_lut",
+    "part_table",
+    "segment_frame",
+]
+
+PARTS_KIND = "fuzzy-colour-parts"
 
 _LUTS: dict[float, np.ndarray] = {}
+_PART_TABLES: dict[tuple[float, float], np.ndarray] = {}
 _LUT_LOCK = threading.Lock()
 
 
@@ -63,6 +88,20 @@ def colour_lut(m: float) -> np.ndarray:
             lut.setflags(write=False)
             _LUTS[key] = lut
         return lut
+
+
+def part_table(m: float, lab_weight: float) -> np.ndarray:
+    """The process-wide body-part table (:func:`~service.core.colour.build_part_table`, from
+    :func:`colour_lut`; ~0.1 s and 16.8 MB once the colour table exists)."""
+    lut = colour_lut(m)
+    key = (float(m), float(lab_weight))
+    with _LUT_LOCK:
+        table = _PART_TABLES.get(key)
+        if table is None:
+            table = build_part_table(lut.shape[0], key[0], lab_weight=key[1], lut=lut)
+            table.setflags(write=False)
+            _PART_TABLES[key] = table
+        return table
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,6 +136,17 @@ class Segmentation:
         """Mean camera-frame point of domain ``index``, metres (x right, y down, z forward)."""
         x, y, z = (self.stats.point_sum[index] / int(self.stats.pixel_count[index]) / 1000.0).tolist()
         return x, y, z
+
+    def part_labels(self, index: int, mask: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+        """:func:`~service.core.colour.part_labels` of domain ``index`` (``mask`` inside its box):
+        heights as a fraction of the domain's top above the floor, or of its own extent when no
+        floor was removed."""
+        x0, y0, x1, y1 = self.box(index)
+        height = self.height[y0 : y1 + 1, x0 : x1 + 1]
+        top = float(self.stats.height_max[index])
+        base = 0.0 if self.floor.plane is not None else float(self.stats.height_min[index])
+        fraction = (height - base) / max(top - base, 1e-6)
+        return part_labels(fraction, mask, bounds)
 
     def shape_features(
         self, index: int, mask: np.ndarray, config: DetectorConfig
@@ -185,17 +235,26 @@ def segment_frame(
 @dataclass(frozen=True, eq=False)
 class Analysis:
     """A detection plus what enrolment needs: each domain's mask (inside its box, in
-    ``detection.domains`` order) and its fuzzy colour histogram (``None`` without colour)."""
+    ``detection.domains`` order), its fuzzy colour histogram and its body-part features
+    (``None`` without colour, or where they were not computed) and its body-part labels
+    (:meth:`Segmentation.part_labels`, kept for human domains by ``detect_kept``)."""
 
     detection: Detection
     masks: tuple[np.ndarray, ...]
     histograms: tuple[np.ndarray | None, ...]
+    part_features: tuple[np.ndarray | None, ...] = ()
+    part_labels: tuple[np.ndarray | None, ...] = ()
+    target_method: str = "paper"  # what the detector's enrolments learn from (config.target_method)
 
 
 def _check_target(name: str, model: ClassifierModel, config: DetectorConfig) -> None:
     if model.format != TARGET_FORMAT:
         raise ModelError(f"target model {name!r} has format {model.format!r}, not {TARGET_FORMAT!r}")
-    model.check_feature_spec(colour_feature_spec(config))
+    model.check_feature_spec(target_feature_spec(str(model.feature.get("kind")), config))
+
+
+def _is_parts(model: ClassifierModel) -> bool:
+    return model.feature.get("kind") == PARTS_KIND
 
 
 class Detector:
@@ -234,6 +293,9 @@ class Detector:
         self.shape_model = shape_model
         self.targets: Mapping[str, ClassifierModel] = MappingProxyType(chosen)
         self._colour_lut = colour_lut(self.config.colour_fuzziness) if chosen else None
+        self._part_table: np.ndarray | None = None
+        if any(_is_parts(m) for m in chosen.values()):
+            self._part_table = part_table(self.config.colour_fuzziness, self.config.target_lab_weight)
 
     @classmethod
     def from_files(
@@ -268,6 +330,23 @@ class Detector:
         if self._colour_lut is None:
             self._colour_lut = colour_lut(self.config.colour_fuzziness)
         return self._colour_lut
+
+    @property
+    def part_table(self) -> np.ndarray:
+        """The body-part table (built on first use when no ``parts`` target is loaded)."""
+        if self._part_table is None:
+            self._part_table = part_table(self.config.colour_fuzziness, self.config.target_lab_weight)
+        return self._part_table
+
+    def domain_part_features(self, crop: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """The body-part features of a domain from its box's colour ``crop`` and part ``labels``
+        (as :attr:`Analysis.part_labels` holds them), as detection computes them."""
+        h, w = labels.shape
+        return part_features(crop, (0, 0, w - 1, h - 1), labels, self.part_table)
+
+    def pixels_part_features(self, pixels: np.ndarray, fraction: np.ndarray) -> np.ndarray:
+        """Body-part features of ``(n, 3)`` pixels at height fractions ``fraction`` ``(n,)``."""
+        return pixels_part_features(pixels, fraction, self.part_table, self.config.target_parts)
 
     def colour_histogram(self, pixels: np.ndarray) -> np.ndarray:
         """The fuzzy colour histogram (§4.1) of ``(n, 3)`` uint8 RGB pixels, as detection computes it."""
@@ -314,21 +393,44 @@ class Detector:
         is_human = human >= self.shape_model.threshold
         lap("shape_fcm_ms")
 
-        # One histogram per human domain (every domain when analysing), then one eq 8
-        # membership per target from it.
-        histograms: list[np.ndarray | None] = [None] * len(indices)
-        if frame.color is not None and (analyse or (self.targets and is_human.any())):
-            for i in range(len(indices)) if analyse else np.flatnonzero(is_human):
-                histograms[i] = domain_colour_histogram(
-                    frame.color, boxes[i], masks[i], m=config.colour_fuzziness, lut=self.colour_lut
-                )
+        # One histogram and/or one set of part features per human domain (every domain when
+        # analysing), as the loaded targets need them, then one eq 8 membership per target.
+        n = len(indices)
+        histograms: list[np.ndarray | None] = [None] * n
+        parts: list[np.ndarray | None] = [None] * n
+        labels: list[np.ndarray | None] = [None] * n
+        want_paper = analyse or any(not _is_parts(m) for m in self.targets.values())
+        want_parts = analyse or any(_is_parts(m) for m in self.targets.values())
+        if frame.color is not None and (analyse or keep or (self.targets and is_human.any())):
+            for i in range(n) if analyse else np.flatnonzero(is_human):
+                if want_paper:
+                    histograms[i] = domain_colour_histogram(
+                        frame.color, boxes[i], masks[i], m=config.colour_fuzziness, lut=self.colour_lut
+                    )
+                if want_parts or keep:
+                    label = labels[i] = seg.part_labels(indices[i], masks[i], config.target_parts)
+                    if want_parts:
+                        parts[i] = part_features(frame.color, boxes[i], label, self.part_table)
         matches: list[dict[str, TargetMatch]] = [{} for _ in indices]
-        scored = [i for i in range(len(indices)) if is_human[i] and histograms[i] is not None]
-        if scored and self.targets:
-            stacked = np.asarray([histograms[i] for i in scored])
+        if self.targets and frame.color is not None:
+            scored = [i for i in range(n) if is_human[i]]
             for name, model in self.targets.items():
-                for i, value in zip(scored, model.membership(stacked), strict=True):
-                    matches[i][name] = TargetMatch(float(value), bool(value >= model.threshold))
+                source = parts if _is_parts(model) else histograms
+                rows = [i for i in scored if source[i] is not None]
+                if not rows:
+                    continue
+                stacked = np.asarray([source[i] for i in rows])
+                values = model.membership(stacked)
+                per_part = model.part_memberships(stacked)
+                for j, i in enumerate(rows):
+                    value = float(values[j])
+                    part_matches = {
+                        part: PartMatch(float(u), bool(u >= model.threshold))
+                        for part, u in zip(model.part_names, per_part[j], strict=True)
+                    }
+                    matches[i][name] = TargetMatch(
+                        value, bool(value >= model.threshold), MappingProxyType(part_matches)
+                    )
         lap("colour_ms")
 
         # the gated domains' measurements at once (DomainStats' height_m and width_m compute
@@ -374,4 +476,8 @@ class Detector:
             ),
         )
         kept = analyse or keep
-        return Analysis(detection, tuple(masks) if kept else (), tuple(histograms) if kept else ())
+        if not kept:
+            return Analysis(detection, (), ())
+        return Analysis(
+            detection, tuple(masks), tuple(histograms), tuple(parts), tuple(labels), config.target_method
+        )

@@ -16,7 +16,14 @@ A model file holds what classification needs and where it came from::
     }
 
 ``ClassifierModel.membership`` is eq 8 against the centres (``fcm.fcm_membership``), summed
-over the centres of the positive class.  ``check_feature_spec`` refuses a file whose feature
+over the centres of the positive class (``"rule": "fcm"``, every version-1 file).
+
+Version 2 adds ``"rule": "nearest"`` (target profiles of the ``parts`` method, feature kind
+``fuzzy-colour-parts``): every centre is a prototype (an example of the target, class 0, or of
+another person, class 1) and the membership is eq 8 with c = 2 between the *nearest* prototype
+of each class, ``1 / (1 + (d_target / d_other) ** (2 / (m - 1)))``; ``part_memberships`` is
+the same on each body part's features alone.  Version-1 files are read as they always were,
+and written as version 1.  ``check_feature_spec`` refuses a file whose feature
 spec differs from the extractor's, naming each mismatch.
 """
 
@@ -43,13 +50,17 @@ __all__ = [
     "ModelError",
     "colour_feature_spec",
     "load_model",
+    "parts_feature_spec",
     "save_model",
     "shape_feature_spec",
+    "target_feature_spec",
 ]
 
 SHAPE_FORMAT = "fcm-people/shape-model"
 TARGET_FORMAT = "fcm-people/target-model"
 VERSION = 1
+VERSIONS = (1, 2)  # read; 2 only for rule "nearest"
+RULES = ("fcm", "nearest")
 
 
 class ModelError(ValueError):
@@ -86,6 +97,33 @@ def colour_feature_spec(config: DetectorConfig) -> dict[str, Any]:
     }
 
 
+def parts_feature_spec(config: DetectorConfig) -> dict[str, Any]:
+    """The parts of the configuration that define the body-part colour features."""
+    from .colour import CATEGORICAL_COLOUR_NAMES, PART_FEATURES, PART_NAMES
+
+    return {
+        "kind": "fuzzy-colour-parts",
+        "colours": list(CATEGORICAL_COLOUR_NAMES),
+        "colour_values": "CSS named colours, sRGB, D65",
+        "difference": "CIEDE2000",
+        "fuzziness": config.colour_fuzziness,
+        "parts": list(PART_NAMES),
+        "part_bounds": [float(v) for v in config.target_parts],
+        "heights": "above the floor as a fraction of the domain's top (of its own extent without a floor)",
+        "per_part": "13 bins, then mean L*, a*, b* / 100 times lab_weight",
+        "lab_weight": config.target_lab_weight,
+        "part_features": PART_FEATURES,
+        "n_features": PART_FEATURES * len(PART_NAMES),
+    }
+
+
+def target_feature_spec(kind: str, config: DetectorConfig) -> dict[str, Any]:
+    """The feature spec of a target model of feature ``kind`` (as its file names it)."""
+    if kind == "fuzzy-colour-parts":
+        return parts_feature_spec(config)
+    return colour_feature_spec(config)
+
+
 @dataclass(frozen=True, eq=False)
 class ClassifierModel:
     """FCM centres with their feature spec, threshold and provenance."""
@@ -99,8 +137,11 @@ class ClassifierModel:
     cluster_classes: np.ndarray
     centres: np.ndarray
     provenance: dict[str, Any] = field(default_factory=dict)
+    rule: str = "fcm"
 
     def __post_init__(self) -> None:
+        if self.rule not in RULES:
+            raise ModelError(f"unknown rule {self.rule!r}; expected one of {list(RULES)}")
         if self.format not in (SHAPE_FORMAT, TARGET_FORMAT):
             raise ModelError(
                 f"unknown model format {self.format!r}; expected {SHAPE_FORMAT!r} or {TARGET_FORMAT!r}"
@@ -146,8 +187,41 @@ class ClassifierModel:
             raise ModelError(
                 f"model {self.name!r} expects {self.n_features} features per sample, got shape {x.shape}"
             )
+        if self.rule == "nearest":
+            return self._nearest(x, self.centres)
         per_cluster = fcm_membership(x, self.centres, self.fuzziness)
         return class_membership(per_cluster, self.cluster_classes, len(self.classes))[:, 0]
+
+    @property
+    def part_names(self) -> tuple[str, ...]:
+        """The body parts of a ``fuzzy-colour-parts`` model, else ``()``."""
+        return tuple(self.feature.get("parts", ())) if self.rule == "nearest" else ()
+
+    def part_memberships(self, features: np.ndarray) -> np.ndarray:
+        """``(n, n_parts)``: the nearest-prototype membership on each part's features alone."""
+        x = np.atleast_2d(np.asarray(features, dtype=np.float64))
+        names = self.part_names
+        if not names:
+            return np.zeros((x.shape[0], 0))
+        width = self.n_features // len(names)
+        return np.stack(
+            [
+                self._nearest(x[:, p * width : (p + 1) * width], self.centres[:, p * width : (p + 1) * width])
+                for p in range(len(names))
+            ],
+            axis=1,
+        )
+
+    def _nearest(self, x: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        """Eq 8 with c = 2 between the nearest centre of class 0 and the nearest of the others."""
+        d2 = ((x[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+        own = self.cluster_classes == 0
+        d_t = d2[:, own].min(axis=1)
+        d_o = d2[:, ~own].min(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(d_o > 0, d_t / np.where(d_o > 0, d_o, 1.0), np.inf)
+        u: np.ndarray = 1.0 / (1.0 + ratio ** (1.0 / (self.fuzziness - 1.0)))
+        return np.where((d_t == 0) & (d_o > 0), 1.0, np.where(d_o == 0, 0.0, u))
 
     def check_feature_spec(self, expected: dict[str, Any]) -> None:
         """Raise ``ModelError`` naming every field where the file's spec differs from ``expected``."""
@@ -164,7 +238,7 @@ class ClassifierModel:
     def to_json(self) -> dict[str, Any]:
         return {
             "format": self.format,
-            "version": VERSION,
+            "version": VERSION if self.rule == "fcm" else 2,
             "name": self.name,
             "feature": self.feature,
             "fuzziness": self.fuzziness,
@@ -173,16 +247,20 @@ class ClassifierModel:
             "cluster_classes": self.cluster_classes.tolist(),
             "centres": [[float(f"{v:.10g}") for v in row] for row in self.centres],
             "provenance": self.provenance,
-        }
+        } | ({} if self.rule == "fcm" else {"rule": self.rule})
 
     @classmethod
     def from_json(cls, data: Any, *, source: str = "model") -> ClassifierModel:
         if not isinstance(data, dict):
             raise ModelError(f"{source}: expected a JSON object, got {type(data).__name__}")
-        if data.get("version") != VERSION:
+        if data.get("version") not in VERSIONS:
             raise ModelError(
-                f"{source}: unsupported model version {data.get('version')!r}; this build reads {VERSION}"
+                f"{source}: unsupported model version {data.get('version')!r}; this build reads "
+                + ", ".join(str(v) for v in VERSIONS)
             )
+        rule = data.get("rule", "fcm")
+        if data["version"] == 1 and rule != "fcm":
+            raise ModelError(f"{source}: rule {rule!r} needs version 2")
         required = (
             "format",
             "name",
@@ -209,6 +287,7 @@ class ClassifierModel:
                 cluster_classes=np.asarray(data["cluster_classes"]),
                 centres=np.asarray(data["centres"], dtype=np.float64),
                 provenance=dict(data.get("provenance") or {}),
+                rule=str(rule),
             )
         except ModelError as exc:
             raise ModelError(f"{source}: {exc}") from None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -12,7 +13,15 @@ import numpy as np
 from . import _results
 from .kernels import require_kernel
 
-__all__ = ["Detection", "Domain", "FloorUsed", "TargetMatch", "detection_to_dict", "detection_to_json"]
+__all__ = [
+    "Detection",
+    "Domain",
+    "FloorUsed",
+    "PartMatch",
+    "TargetMatch",
+    "detection_to_dict",
+    "detection_to_json",
+]
 
 _KERNEL_VERSION = 1
 require_kernel(_results, _KERNEL_VERSION)
@@ -29,11 +38,25 @@ class FloorUsed(NamedTuple):
     source: str
 
 
+class PartMatch(NamedTuple):
+    """One body part's verdict: its membership to the target's clothes of that part and whether
+    it reaches the target's threshold."""
+
+    membership: float
+    matched: bool
+
+
+_NO_PARTS: Mapping[str, PartMatch] = MappingProxyType({})
+
+
 class TargetMatch(NamedTuple):
-    """One target's verdict on one domain: eq 8 membership to its clothes and the decision."""
+    """One target's verdict on one domain: eq 8 membership to its clothes and the decision;
+    ``parts`` maps each body part (``"upper"``, ``"lower"``) to its :class:`PartMatch` for a
+    target of the ``parts`` method, and is empty for one of the paper's method."""
 
     membership: float
     is_target: bool
+    parts: Mapping[str, PartMatch] = _NO_PARTS
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,9 +127,17 @@ def _domain_fields(domain: Domain) -> dict[str, Any]:
         "target": None if domain.target is None else round(float(domain.target), 6),
         "is_target": None if domain.is_target is None else bool(domain.is_target),
         "target_name": domain.target_name,
-        "targets": {
-            name: {"membership": round(float(match.membership), 6), "is_target": bool(match.is_target)}
-            for name, match in domain.targets.items()
+        "targets": {name: _match_dict(match) for name, match in domain.targets.items()},
+    }
+
+
+def _match_dict(match: TargetMatch) -> dict[str, Any]:
+    return {
+        "membership": round(float(match.membership), 6),
+        "is_target": bool(match.is_target),
+        "parts": {
+            part: {"membership": round(float(p.membership), 6), "matched": bool(p.matched)}
+            for part, p in match.parts.items()
         },
     }
 
@@ -117,8 +148,10 @@ def detection_to_dict(detection: Detection) -> dict[str, Any]:
     ``plane`` is ``[a, b, c, d]`` rounded to 6 decimals, or null).
 
     Each domain carries ``target``/``is_target``/``target_name`` (the best-matching target, or
-    null) and ``targets``: ``{name: {"membership", "is_target"}}`` for every loaded target, ``{}``
-    when the domain was not scored (no colour in the frame, not judged human, no target).
+    null) and ``targets``: ``{name: {"membership", "is_target", "parts"}}`` for every loaded
+    target, ``{}`` when the domain was not scored (no colour in the frame, not judged human, no
+    target); ``parts`` is ``{"upper": {"membership", "matched"}, "lower": {...}}`` for a target
+    of the ``parts`` method and ``{}`` for one of the paper's.
     """
     out: dict[str, Any] = {"frame_id": detection.frame_id}
     if detection.floor is not None:

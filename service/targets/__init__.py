@@ -61,13 +61,16 @@ from service.targets.enrolment import (
     Example,
     check_name,
     enrol,
+    train_parts,
     train_target,
 )
 from service.targets.negatives import (
     GENERIC_NEGATIVES_FORMAT,
     GenericNegatives,
     build_generic_negatives,
+    generic_for,
     load_generic_negatives,
+    pennfudan_person_parts,
     pennfudan_person_pixels,
     shipped_generic_negatives,
 )
@@ -92,11 +95,14 @@ __all__ = [
     "enrol",
     "enrol_by_reference",
     "enrolment_to_dict",
+    "generic_for",
     "load_generic_negatives",
     "parse_references",
+    "pennfudan_person_parts",
     "pennfudan_person_pixels",
     "profile_summary",
     "shipped_generic_negatives",
     "target_info",
+    "train_parts",
     "train_target",
 ]

@@ -11,7 +11,12 @@ from pathlib import Path
 from typing import Any
 
 import service.targets
-from service.targets.negatives import _REPO_MODELS, GENERIC_NEGATIVES_FILE, build_generic_negatives
+from service.targets.negatives import (
+    _REPO_MODELS,
+    GENERIC_NEGATIVES_FILE,
+    GENERIC_PARTS_FILE,
+    build_generic_negatives,
+)
 
 
 def _write_json_atomic(data: Any, path: Path) -> None:
@@ -39,14 +44,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     build.add_argument("--data", help="data directory (default: $FCM_PEOPLE_DATA or ../shared/data)")
     build.add_argument("--prefix", default="FudanPed", help="image name prefix to take persons from")
-    build.add_argument("--out", default=str(_REPO_MODELS / GENERIC_NEGATIVES_FILE))
+    build.add_argument(
+        "--method", choices=("paper", "parts"), default="paper", help="the target method's features"
+    )
+    build.add_argument("--out", help=f"default models/{GENERIC_NEGATIVES_FILE} (parts: {GENERIC_PARTS_FILE})")
     args = parser.parse_args(argv)
     from service.datasets import data_root
 
     data = data_root(args.data)
-    negatives = build_generic_negatives(data, prefix=args.prefix)
-    _write_json_atomic(negatives, Path(args.out))
-    print(f"wrote {len(negatives['ids'])} histograms to {args.out}")
+    negatives = build_generic_negatives(data, prefix=args.prefix, method=args.method)
+    default = GENERIC_PARTS_FILE if args.method == "parts" else GENERIC_NEGATIVES_FILE
+    out = args.out or str(_REPO_MODELS / default)
+    _write_json_atomic(negatives, Path(out))
+    print(f"wrote {len(negatives['ids'])} feature vectors to {out}")
     return 0
 
 

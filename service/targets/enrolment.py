@@ -22,14 +22,19 @@ from service.core.models import (
     TARGET_FORMAT,
     ClassifierModel,
     colour_feature_spec,
+    parts_feature_spec,
 )
-from service.targets.negatives import GenericNegatives
+from service.targets.negatives import GenericNegatives, generic_for
 
 DEFAULT_THRESHOLD = DetectorConfig().target_threshold  # 0.65, §6.2, Fig. 8(b)
 TARGET_FUZZINESS = DetectorConfig().target_fuzziness  # 2.0, §5.1: m for the colour feature
 MAX_EXAMPLES = 32  # positives + negatives of one enrolment
 
 Role = Literal["positive", "negative"]
+Method = Literal["paper", "parts"]
+METHODS: tuple[Method, ...] = ("paper", "parts")
+CALIBRATION_MARGIN = 0.05  # above the best-scoring other person seen (parts method)
+CALIBRATION_CAP = 0.9  # the calibrated threshold never exceeds this
 
 
 class EnrolmentError(ValueError):
@@ -68,8 +73,12 @@ def train_target(
     balance: bool = True,
     seed: int = 0,
     provenance: Mapping[str, Any] | None = None,
+    method: Method = "paper",
+    seen: int = 0,
 ) -> ClassifierModel:
-    """FCM target model from positive and negative colour histograms (§5.1).
+    """FCM target model from positive and negative colour histograms (§5.1), or, with
+    ``method="parts"``, the nearest-prototype model of :func:`train_parts` (``seen``: how many of
+    the first negatives are people the service saw, not generic ones).
 
     c = 2 (cluster 0 = the target's clothes, 1 = other), m = 2, initial memberships as in §5.1
     (``paper_initial_membership``, seeded), then eq 7.
@@ -100,6 +109,10 @@ def train_target(
     Balancing weights each sample by ``n / (2 n_class)`` so that a handful of positives is not
     outweighed by hundreds of generic negatives in eq 7.
     """
+    if method == "parts":
+        return train_parts(
+            positives, negatives, name=name, threshold=threshold, seen=seen, provenance=provenance
+        )
     pos = np.asarray(positives, dtype=np.float64)
     neg = np.asarray(negatives, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[0] < 1:
@@ -147,6 +160,101 @@ def train_target(
     )
 
 
+def train_parts(
+    positives: np.ndarray,
+    negatives: np.ndarray,
+    *,
+    name: str,
+    threshold: float = DEFAULT_THRESHOLD,
+    seen: int = 0,
+    provenance: Mapping[str, Any] | None = None,
+) -> ClassifierModel:
+    """The ``parts`` target model: every example a prototype, eq 8 between the nearest ones.
+
+    ``positives`` and ``negatives`` are body-part features (``(n, 32)``: per part, the 13-bin
+    histogram of §4.1 and the weighted mean L*a*b*, :func:`service.core.colour.part_features`).
+    Every positive becomes a centre of class 0 (so a front and a back view are both kept, not
+    averaged), every negative a centre of class 1, and a domain's membership is eq 8 with c = 2,
+    m = 2 between its nearest target prototype and its nearest other person (rule
+    ``"nearest"``, :class:`~service.core.models.ClassifierModel`).  Nothing is iterated, so
+    training is a copy; the cost is at detection, one distance per centre (~0.02 ms per target).
+
+    The threshold is set against the other people seen (the first ``seen`` negatives: the other
+    humans of the examples' frames or the given negatives, not the generic ones): each is scored
+    against the prototypes without itself, and the threshold becomes the best of those scores
+    plus 0.05 when that is above ``threshold`` (at most 0.9).  The other people of the frames are
+    the likeliest to be confused with the target, since they will be seen again, under the same
+    light.  Provenance records both figures and each positive's leave-one-out score.
+    """
+    pos = np.asarray(positives, dtype=np.float64)
+    neg = np.asarray(negatives, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[0] < 1:
+        raise EnrolmentError("at least one positive example is needed")
+    if neg.ndim != 2 or neg.shape[0] < 1:
+        raise EnrolmentError(
+            "no negatives: give negative examples, or positives in frames with other people, "
+            "or ship models/generic_negatives_parts.json"
+        )
+    config = DetectorConfig()
+    model = ClassifierModel(
+        format=TARGET_FORMAT,
+        name=name,
+        feature=parts_feature_spec(config),
+        fuzziness=TARGET_FUZZINESS,
+        threshold=float(threshold),
+        classes=("target", "other"),
+        cluster_classes=np.r_[np.zeros(len(pos), np.int64), np.ones(len(neg), np.int64)],
+        centres=np.vstack([pos, neg]),
+        provenance=dict(provenance or {}),
+        rule="nearest",
+    )
+    record: dict[str, Any] = {
+        "method": "parts: every example a prototype (class 0 the target, 1 other people); eq 8, c=2, "
+        "m=2, between the nearest prototype of each class",
+        "update": "none",
+        "n_prototypes": {"target": len(pos), "other": len(neg)},
+        "threshold_requested": float(threshold),
+    }
+    seen = max(0, min(int(seen), len(neg)))
+    chosen = float(threshold)
+    if seen:
+        others = _leave_one_out(model, neg, range(seen), own=False)
+        best = float(others.max())
+        record["seen_others_max_membership"] = round(best, 4)
+        if best + CALIBRATION_MARGIN > chosen:
+            chosen = min(CALIBRATION_CAP, best + CALIBRATION_MARGIN)
+    if len(pos) > 1:
+        own = _leave_one_out(model, pos, range(len(pos)), own=True)
+        record["positives_leave_one_out"] = [round(float(v), 4) for v in own]
+    record["threshold"] = round(chosen, 4)
+    model.provenance["training"] = record
+    if chosen != model.threshold:
+        model = ClassifierModel(**{**_fields(model), "threshold": chosen})
+    return model
+
+
+def _fields(model: ClassifierModel) -> dict[str, Any]:
+    return {k: getattr(model, k) for k in model.__dataclass_fields__}
+
+
+def _leave_one_out(model: ClassifierModel, samples: np.ndarray, which: range, *, own: bool) -> np.ndarray:
+    """Memberships of ``samples[which]`` with each one's own centre left out (positives when
+    ``own``, else negatives; positives sit first among the centres, negatives after them)."""
+    n_pos = int((model.cluster_classes == 0).sum())
+    out = []
+    for j in which:
+        drop = j if own else n_pos + j
+        keep = np.ones(len(model.centres), bool)
+        keep[drop] = False
+        classes = model.cluster_classes[keep]
+        if not (classes == 0).any() or not (classes != 0).any():
+            continue
+        fields = {**_fields(model), "centres": model.centres[keep], "cluster_classes": classes}
+        reduced = ClassifierModel(**fields)
+        out.append(float(reduced.membership(samples[j : j + 1])[0]))
+    return np.asarray(out if out else [0.0])
+
+
 # --------------------------------------------------------------------------------------------
 # examples
 # --------------------------------------------------------------------------------------------
@@ -170,7 +278,7 @@ class _Chosen:
     record: dict[str, Any]
 
 
-def _choose(detector: Detector, example: Example, index: int) -> _Chosen:
+def _choose(detector: Detector, example: Example, index: int, method: Method = "paper") -> _Chosen:
     what = f"{example.role} example {index}"
     frame = example.frame
     if frame.color is None:
@@ -217,13 +325,12 @@ def _choose(detector: Detector, example: Example, index: int) -> _Chosen:
                 else f"{what}: domain {chosen} does not exist; the frame has no gated domain",
                 index=index,
             )
-    histogram = analysis.histograms[chosen]
+    features = analysis.part_features if method == "parts" else analysis.histograms
+    histogram = features[chosen]
     assert histogram is not None  # the frame has colour
     domain = domains[chosen]
     others = [
-        h
-        for d, h in zip(domains, analysis.histograms, strict=True)
-        if d.id != chosen and d.is_human and h is not None
+        h for d, h in zip(domains, features, strict=True) if d.id != chosen and d.is_human and h is not None
     ]
     record: dict[str, Any] = {
         "role": example.role,
@@ -256,15 +363,19 @@ def enrol(
     name: str,
     examples: Sequence[Example],
     *,
-    generic: GenericNegatives | None = None,
+    generic: GenericNegatives | Sequence[GenericNegatives] | None = None,
     threshold: float = DEFAULT_THRESHOLD,
     command: str = "service.targets.enrol",
     update: Update = "single",
     balance: bool = True,
+    method: Method | None = None,
 ) -> EnrolmentResult:
     """Learn target ``name`` from ``examples`` and return it with ``detector`` extended by it
-    (an existing target of that name is replaced in the new detector; nothing is written)."""
+    (an existing target of that name is replaced in the new detector; nothing is written).
+    ``method`` defaults to ``detector.config.target_method``; ``generic`` may hold the generic
+    negatives of both methods (the one of the method's feature is used)."""
     check_name(name)
+    method = check_method(detector, method)
     if not (isinstance(threshold, (int, float)) and 0.0 <= float(threshold) <= 1.0):
         raise EnrolmentError(f"threshold must lie in [0, 1], got {threshold!r}", code="bad_request")
     if not examples:
@@ -281,7 +392,7 @@ def enrol(
     for example in examples:
         index = counters[example.role]
         counters[example.role] += 1
-        chosen = _choose(detector, example, index)
+        chosen = _choose(detector, example, index, method)
         records.append(chosen.record)
         if example.role == "positive":
             positives.append(chosen.histogram)
@@ -303,7 +414,18 @@ def enrol(
         update=update,
         balance=balance,
         start=start,
+        method=method,
     )
+
+
+def check_method(detector: Detector, method: str | None) -> Method:
+    """``method``, or the detector's configured one; :class:`EnrolmentError` when unknown."""
+    chosen = detector.config.target_method if method is None else method
+    if chosen not in METHODS:
+        raise EnrolmentError(
+            f"method must be one of {', '.join(METHODS)}, got {chosen!r}", code="bad_request"
+        )
+    return chosen
 
 
 @dataclass
@@ -322,14 +444,16 @@ def train_collected(
     name: str,
     collected: CollectedExamples,
     *,
-    generic: GenericNegatives | None,
+    generic: GenericNegatives | Sequence[GenericNegatives] | None,
     threshold: float,
     command: str,
     update: Update,
     balance: bool,
     start: float,
+    method: Method = "paper",
 ) -> EnrolmentResult:
     """Train on what the examples gave and build the detector that includes the target."""
+    generic = generic_for(generic, "fuzzy-colour-parts" if method == "parts" else "fuzzy-colour-histogram")
     positives, given, same_frame = collected.positives, collected.given, collected.same_frame
     records, warnings = collected.records, collected.warnings
     if not positives:
@@ -339,8 +463,10 @@ def train_collected(
     counts: dict[str, Any] = {"positives": len(positives)}
     if given:
         negatives = given
+        seen = len(given)
         counts["negatives"] = {"given": len(given), "same_frame_humans": 0, "generic": 0}
     else:
+        seen = len(same_frame)
         n_generic = 0 if generic is None else generic.histograms.shape[0]
         negatives = same_frame + ([] if generic is None else list(generic.histograms))
         counts["negatives"] = {"given": 0, "same_frame_humans": len(same_frame), "generic": n_generic}
@@ -355,14 +481,17 @@ def train_collected(
     }
     if not given and generic is not None:
         provenance["generic_negatives"] = {"file": Path(generic.source).name, "sha256": generic.sha256}
+    n_features = len(positives[0])
     model = train_target(
         np.asarray(positives),
-        np.asarray(negatives) if negatives else np.zeros((0, 13)),
+        np.asarray(negatives) if negatives else np.zeros((0, n_features)),
         name=name,
         threshold=float(threshold),
         update=update,
         balance=balance,
         provenance=provenance,
+        method=method,
+        seen=seen,
     )
     trained = time.perf_counter()
     train_u = model.membership(np.asarray(positives))

@@ -17,8 +17,10 @@ from service.targets.enrolment import (
     CollectedExamples,
     EnrolmentError,
     EnrolmentResult,
+    Method,
     Role,
     Update,
+    check_method,
     check_name,
     train_collected,
 )
@@ -91,8 +93,20 @@ def parse_references(data: Any) -> tuple[list[FrameRef], float | None]:
 def cached_histogram(detector: Detector, domain: CachedDomain) -> np.ndarray:
     if domain.histogram is not None:
         return domain.histogram
-    assert domain.crop is not None and domain.mask is not None
+    if domain.crop is None or domain.mask is None:
+        raise EnrolmentError("the frame was kept without the colours of the paper's method; detect it again")
     return detector.colour_histogram(domain.crop[domain.mask])
+
+
+def cached_features(detector: Detector, domain: CachedDomain, method: Method) -> np.ndarray:
+    """The referenced domain's features for ``method``, as detection computes them."""
+    if method == "paper":
+        return cached_histogram(detector, domain)
+    if domain.part_features is not None:
+        return domain.part_features
+    if domain.crop is None or domain.part_labels is None:
+        raise EnrolmentError("the frame was kept without the body parts of its people; detect it again")
+    return detector.domain_part_features(domain.crop, domain.part_labels)
 
 
 def enrol_by_reference(
@@ -101,11 +115,12 @@ def enrol_by_reference(
     refs: Sequence[FrameRef],
     recent: RecentFrames,
     *,
-    generic: GenericNegatives | None = None,
+    generic: GenericNegatives | Sequence[GenericNegatives] | None = None,
     threshold: float = DEFAULT_THRESHOLD,
     command: str = "service.targets.enrol_by_reference",
     update: Update = "single",
     balance: bool = True,
+    method: Method | None = None,
 ) -> EnrolmentResult:
     """Learn ``name`` from domains of recently detected frames (``recent``), as :func:`enrol`
     does from uploaded examples: the referenced domain's histogram is the one detection took;
@@ -116,6 +131,7 @@ def enrol_by_reference(
     a domain not judged human (only human domains' colours are kept).
     """
     check_name(name)
+    method = check_method(detector, method)
     if not (isinstance(threshold, (int, float)) and 0.0 <= float(threshold) <= 1.0):
         raise EnrolmentError(f"threshold must lie in [0, 1], got {threshold!r}", code="bad_request")
     if not any(r.role == "positive" for r in refs):
@@ -159,7 +175,7 @@ def enrol_by_reference(
                 "targets are searched among humans only, and only their colours are kept",
                 index=index,
             )
-        histogram = cached_histogram(detector, domain)
+        histogram = cached_features(detector, domain, method)
         (collected.positives if ref.role == "positive" else collected.given).append(histogram)
         collected.records.append(
             {
@@ -180,7 +196,7 @@ def enrol_by_reference(
                 continue
             for i, domain in enumerate(entry.domains):
                 if domain.is_human and (robot, frame_id, i) not in chosen:
-                    collected.same_frame.append(cached_histogram(detector, domain))
+                    collected.same_frame.append(cached_features(detector, domain, method))
     return train_collected(
         detector,
         name,
@@ -191,5 +207,6 @@ def enrol_by_reference(
         update=update,
         balance=balance,
         start=start,
+        method=method,
     )
 

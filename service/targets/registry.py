@@ -23,7 +23,13 @@ from service.targets.enrolment import (
     check_name,
     enrol,
 )
-from service.targets.negatives import GenericNegatives, load_generic_negatives, shipped_generic_negatives
+from service.targets.negatives import (
+    GENERIC_NEGATIVES_FILE,
+    GENERIC_PARTS_FILE,
+    GenericNegatives,
+    load_generic_negatives,
+    shipped_generic_negatives,
+)
 from service.targets.references import FrameRef, enrol_by_reference
 
 log = logging.getLogger(__name__)
@@ -82,7 +88,7 @@ class TargetRegistry:
         detector: Detector,
         models_dir: Path,
         *,
-        generic: GenericNegatives | None = None,
+        generic: GenericNegatives | Sequence[GenericNegatives] | None = None,
         listeners: Sequence[Callable[[Detector], None]] = (),
         recent: RecentFrames | None = None,
     ) -> None:
@@ -99,10 +105,13 @@ class TargetRegistry:
         cls, detector: Detector, models_dir: Path, *, recent: RecentFrames | None = None
     ) -> TargetRegistry:
         """A registry with the generic negatives found for ``models_dir``
-        (:func:`shipped_generic_negatives`)."""
-        path = shipped_generic_negatives(models_dir)
-        generic = None if path is None else load_generic_negatives(path, detector.config)
-        return cls(detector, models_dir, generic=generic, recent=recent)
+        (:func:`shipped_generic_negatives`: those of the paper's method and of the parts one)."""
+        generic = []
+        for name in (GENERIC_NEGATIVES_FILE, GENERIC_PARTS_FILE):
+            path = shipped_generic_negatives(models_dir, name=name)
+            if path is not None:
+                generic.append(load_generic_negatives(path, detector.config))
+        return cls(detector, models_dir, generic=generic or None, recent=recent)
 
     @property
     def detector(self) -> Detector:
