@@ -6,7 +6,10 @@
    Split into the examples (one detector pass per frame: segmentation, shape, histograms) and
    the training (FCM), and the training alone from 10 histograms + 152 generic negatives.
    Target: <= 50 ms.
-2. Detection with 0, 1, 2, 5 and 10 targets loaded on the same frame: total and colour stage.
+2. Detection with 0, 1, 2, 5 and 10 targets loaded on the same frame: total and colour stage,
+   for targets of the ``parts`` method (the default) and of the paper's, and the cost per
+   target per frame (the colour stage's growth per extra target; the first target of a method
+   also pays for its features, the histogram or the body parts of each human domain).
 3. Enrolment *by reference* from 10 recently detected frames (``service.recent.RecentFrames``
    filled as the service fills it, then ``service.targets.enrol_by_reference``; and through
    ``TargetRegistry.enrol_references``, which also writes the profile), with no target loaded
@@ -49,6 +52,7 @@ from service.targets import (  # noqa: E402
     shipped_generic_negatives,
     train_target,
 )
+from service.targets.negatives import GENERIC_PARTS_FILE  # noqa: E402
 
 
 def _median_ms(fn, repeat: int) -> tuple[float, float]:
@@ -66,6 +70,7 @@ def main() -> int:
     args = parser.parse_args()
     detector = load_detector(REPO / "models")
     detector.colour_lut  # noqa: B018  built once per process, not part of an enrolment
+    detector.part_table  # noqa: B018  likewise (the body-part table of the parts method)
     base = frame_from_pcd(REPO / "tests" / "fixtures" / "person.pcd", frame_id="person.pcd")
     analysis = detector.analyse(base)
     human = next(d for d in analysis.detection.domains if d.is_human)
@@ -88,42 +93,61 @@ def main() -> int:
         return replace(base, color=colour, frame_id=f"f{i}")
 
     frames = [painted(i) for i in range(10)]
-    generic = load_generic_negatives(shipped_generic_negatives())
+    generic = [
+        load_generic_negatives(shipped_generic_negatives()),  # type: ignore[arg-type]
+        load_generic_negatives(shipped_generic_negatives(name=GENERIC_PARTS_FILE)),  # type: ignore[arg-type]
+    ]
     examples = [Example(f, mask) for f in frames]
     print(f"frames: 10 x {base.shape[1]}x{base.shape[0]} person.pcd depth, person painted with {source}")
-    print(f"{len(generic.ids)} generic negatives; median (min) of {args.repeat} runs; target <= 50 ms\n")
+    print(f"{len(generic[0].ids)} generic negatives; median (min) of {args.repeat} runs; target <= 50 ms\n")
 
-    parts: dict[str, list[float]] = {"examples_ms": [], "training_ms": [], "total_ms": []}
-    for _ in range(args.repeat):
-        result = enrol(detector, "bench", examples, generic=generic)
-        for key in parts:
-            parts[key].append(result.timings[key])
-    print("| enrolment from 10 frames | median ms | min ms |")
-    print("|---|---|---|")
-    for key, values in parts.items():
-        print(f"| {key} | {statistics.median(values):.1f} | {min(values):.1f} |")
+    print("| enrolment from 10 frames | method | median ms | min ms |")
+    print("|---|---|---|---|")
+    models = {}
+    for method in ("parts", "paper"):
+        parts: dict[str, list[float]] = {"examples_ms": [], "training_ms": [], "total_ms": []}
+        for _ in range(args.repeat):
+            result = enrol(detector, "bench", examples, generic=generic, method=method)  # type: ignore[arg-type]
+            for key in parts:
+                parts[key].append(result.timings[key])
+        models[method] = result.model
+        for key, values in parts.items():
+            print(f"| {key} | {method} | {statistics.median(values):.1f} | {min(values):.1f} |")
     histograms = np.array([detector.analyse(f).histograms[human.id] for f in frames])
-    med, low = _median_ms(lambda: train_target(histograms, generic.histograms, name="bench"), args.repeat)
-    print(f"| training only (10 histograms + {len(generic.ids)} negatives) | {med:.2f} | {low:.2f} |")
+    n_generic = len(generic[0].ids)
+    med, low = _median_ms(lambda: train_target(histograms, generic[0].histograms, name="bench"), args.repeat)
+    print(f"| training only (10 histograms + {n_generic} negatives) | paper | {med:.2f} | {low:.2f} |")
+    features = np.array([detector.analyse(f).part_features[human.id] for f in frames])
+    med, low = _median_ms(
+        lambda: train_target(features, generic[1].histograms, name="bench", method="parts"), args.repeat
+    )
+    print(f"| training only (10 examples + {n_generic} negatives) | parts | {med:.2f} | {low:.2f} |")
     med, low = _median_ms(lambda: detector.analyse(frames[0]), args.repeat)
     print(f"| one frame's detector pass (analyse) | {med:.1f} | {low:.1f} |")
 
-    print("\n| targets loaded | detect median ms | colour stage median ms | per extra target ms |")
-    print("|---|---|---|---|")
-    model = result.model
-    baseline = None
-    for n in (0, 1, 2, 5, 10):
-        det = detector.with_targets({f"t{i}": replace(model, name=f"t{i}") for i in range(n)})
-        totals, colour = [], []
-        for _ in range(args.repeat * 2):
-            timings = det.detect(frames[1]).timings
-            totals.append(timings["total_ms"])
-            colour.append(timings["colour_ms"])
-        c = statistics.median(colour)
-        if n == 1:
-            baseline = c
-        extra = "" if n < 2 or baseline is None else f"{(c - baseline) / (n - 1):.3f}"
-        print(f"| {n} | {statistics.median(totals):.1f} | {c:.3f} | {extra} |")
+    print(
+        "\n| method | targets loaded | detect median ms | colour stage median ms | per extra target "
+        "per frame ms |"
+    )
+    print("|---|---|---|---|---|")
+    for method, model in models.items():
+        baseline = None
+        for n in (0, 1, 2, 5, 10):
+            det = detector.with_targets({f"t{i}": replace(model, name=f"t{i}") for i in range(n)})
+            totals, colour = [], []
+            for _ in range(args.repeat * 2):
+                timings = det.detect(frames[1]).timings
+                totals.append(timings["total_ms"])
+                colour.append(timings["colour_ms"])
+            c = statistics.median(colour)
+            if n == 1:
+                baseline = c
+            extra = "" if n < 2 or baseline is None else f"{(c - baseline) / (n - 1):.3f}"
+            print(f"| {method} | {n} | {statistics.median(totals):.1f} | {c:.3f} | {extra} |")
+        stacked = np.repeat(features if method == "parts" else histograms, 1, axis=0)[:1]
+        med, _ = _median_ms(lambda: model.memberships(stacked), 200)  # noqa: B023
+        print(f"| {method} | membership of one domain for one target, alone | | {med:.4f} | |")
+    model = models["parts"]
 
     with_target = detector.with_targets({"t0": replace(model, name="t0")})
     _by_reference(

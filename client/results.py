@@ -42,6 +42,9 @@ class DomainResult:
     no target model is loaded or the domain is not human.  With several targets loaded,
     ``targets`` maps each target's name to ``(membership, is_target)`` and ``target`` /
     ``is_target`` / ``target_name`` repeat the best match (absent from older services).
+    ``target_parts`` maps each target to ``{part: (membership, matched)}`` for the body parts
+    (``"upper"``, ``"lower"``) of targets of the parts method (empty for the paper's method and
+    from older services).
     """
 
     id: int
@@ -57,6 +60,7 @@ class DomainResult:
     is_target: bool | None = None
     target_name: str | None = None
     targets: Mapping[str, tuple[float, bool]] = field(default_factory=dict)
+    target_parts: Mapping[str, Mapping[str, tuple[float, bool]]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -154,6 +158,14 @@ def _domain(value: Any, index: int) -> DomainResult:
             targets={
                 str(name): (float(match["membership"]), bool(match["is_target"]))
                 for name, match in targets.items()
+            },
+            target_parts={
+                str(name): {
+                    str(part): (float(p["membership"]), bool(p["matched"]))
+                    for part, p in (match.get("parts") or {}).items()
+                }
+                for name, match in targets.items()
+                if match.get("parts")
             },
         )
     except KeyError as exc:

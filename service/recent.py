@@ -16,8 +16,9 @@ with colour, what its fuzzy colour histogram needs:
   (the mask is already computed by detection); the histogram is computed at enrolment, the
   same way detection computes it (:meth:`service.core.detector.Detector.colour_histogram`);
 - for the ``parts`` target method (``DetectorConfig.target_method``, what enrolment learns),
-  the same with the body-part features when detection computed them, else the body-part labels (uint8, one byte a pixel of the box) beside the
-  copy, from which enrolment computes them (:meth:`~service.core.detector.Detector.domain_part_features`).
+  the same with the body-part features when detection computed them, else the body-part
+  labels (uint8, one byte a pixel of the box) beside the copy, from which enrolment computes
+  them (:meth:`~service.core.detector.Detector.domain_part_features`).
   Entries are never changed once cached.
 
 Computing every human histogram eagerly would cost about 1.9 ms per 47k-pixel person per frame

@@ -14,6 +14,7 @@ __all__ = [
     "Health",
     "ModelInfo",
     "ModelsResponse",
+    "PartMembership",
     "Ready",
     "TargetInfo",
     "TargetMembership",
@@ -48,9 +49,19 @@ class ModelsResponse(BaseModel):
     models: list[ModelInfo]
 
 
+class PartMembership(BaseModel):
+    membership: float = Field(ge=0, le=1, description="membership to the target's clothes of this body part")
+    matched: bool = Field(description="membership >= the target's threshold")
+
+
 class TargetMembership(BaseModel):
     membership: float = Field(ge=0, le=1, description="eq 8 membership to the target's clothes")
     is_target: bool = Field(description="membership >= the target's threshold")
+    parts: dict[str, PartMembership] = Field(
+        default_factory=dict,
+        description="per body part ('upper', 'lower') for a target of the parts method; {} for the "
+        "paper's method (one histogram of the whole domain)",
+    )
 
 
 class DomainResult(BaseModel):

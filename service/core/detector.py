@@ -420,8 +420,7 @@ class Detector:
                 if not rows:
                     continue
                 stacked = np.asarray([source[i] for i in rows])
-                values = model.membership(stacked)
-                per_part = model.part_memberships(stacked)
+                values, per_part = model.memberships(stacked)
                 for j, i in enumerate(rows):
                     value = float(values[j])
                     part_matches = {

@@ -199,29 +199,40 @@ class ClassifierModel:
 
     def part_memberships(self, features: np.ndarray) -> np.ndarray:
         """``(n, n_parts)``: the nearest-prototype membership on each part's features alone."""
+        return self.memberships(features)[1]
+
+    def memberships(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`membership` and :meth:`part_memberships` from one pass over the centres."""
         x = np.atleast_2d(np.asarray(features, dtype=np.float64))
         names = self.part_names
         if not names:
-            return np.zeros((x.shape[0], 0))
-        width = self.n_features // len(names)
-        return np.stack(
-            [
-                self._nearest(x[:, p * width : (p + 1) * width], self.centres[:, p * width : (p + 1) * width])
-                for p in range(len(names))
-            ],
-            axis=1,
-        )
+            return self.membership(x), np.zeros((x.shape[0], 0))
+        if x.ndim != 2 or x.shape[1] != self.n_features:
+            raise ModelError(
+                f"model {self.name!r} expects {self.n_features} features per sample, got shape {x.shape}"
+            )
+        diff = x[:, None, :] - self.centres[None, :, :]
+        d2_parts = (diff * diff).reshape(x.shape[0], len(self.centres), len(names), -1).sum(axis=3)
+        own = self.cluster_classes == 0
+        whole = self._from_sq(d2_parts.sum(axis=2), own)
+        parts = np.stack([self._from_sq(d2_parts[:, :, p], own) for p in range(len(names))], axis=1)
+        return whole, parts
 
     def _nearest(self, x: np.ndarray, centres: np.ndarray) -> np.ndarray:
         """Eq 8 with c = 2 between the nearest centre of class 0 and the nearest of the others."""
-        d2 = ((x[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
-        own = self.cluster_classes == 0
-        d_t = d2[:, own].min(axis=1)
-        d_o = d2[:, ~own].min(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(d_o > 0, d_t / np.where(d_o > 0, d_o, 1.0), np.inf)
-        u: np.ndarray = 1.0 / (1.0 + ratio ** (1.0 / (self.fuzziness - 1.0)))
-        return np.where((d_t == 0) & (d_o > 0), 1.0, np.where(d_o == 0, 0.0, u))
+        diff = x[:, None, :] - centres[None, :, :]
+        return self._from_sq((diff * diff).sum(axis=2), self.cluster_classes == 0)
+
+    def _from_sq(self, d2: np.ndarray, own: np.ndarray) -> np.ndarray:
+        """``u = d_o^p / (d_o^p + d_t^p)``, ``p = 1 / (m - 1)``, from squared distances ``d2``
+        (n, centres): 1 on a target prototype, 0 on another person's (and where both are)."""
+        p = 1.0 / (self.fuzziness - 1.0)
+        a = np.min(d2, axis=1, where=~own[None, :], initial=np.inf) ** p
+        b = np.min(d2, axis=1, where=own[None, :], initial=np.inf) ** p
+        total = a + b
+        out = np.zeros(len(d2))
+        np.divide(a, total, out=out, where=total > 0)
+        return out
 
     def check_feature_spec(self, expected: dict[str, Any]) -> None:
         """Raise ``ModelError`` naming every field where the file's spec differs from ``expected``."""
