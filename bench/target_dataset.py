@@ -24,7 +24,7 @@ uc3m, the two non-person domains and the 262 Penn persons must not (*false targe
 detection).  k goes up to the number of the person's frames minus one, so k = 3, 5, 10 are the
 woman alone.  Fig. 8(b) of the paper: the accuracy of detecting the target, (targets called
 target + others not called target) / all scored domains, against the threshold, pooled over
-the k = 3 draws of every person with 4 or more frames... and k = 1 of everyone.
+the k = 1 and k = 3 trials.
 
 Run: ``python bench/target_dataset.py [--data ../shared/data] [--draws 20]``; prints Markdown.
 """
