@@ -34,7 +34,8 @@ Over a ``multiprocessing`` pipe, as raw byte messages: a task is a small JSON he
 frame's wire bytes (``client.wire``); the reply
 is a JSON header (status, timings, decode time, frame id, and for the recent-frames cache each
 gated domain's human membership, decision, pixel count and -- for human domains of a frame
-with colour -- its 13-bin fuzzy colour histogram) then the encoded result and the optional
+with colour -- its 13-bin fuzzy colour histogram, or its 32 body-part features when the target
+method is ``parts``) then the encoded result and the optional
 PNG.  The worker computes the histograms of human domains that detection did not compute (no
 targets loaded), as :func:`service.recent.cached_frame` would at enrolment: measured 2.8 ms
 for the 46.7k-pixel person of ``tests/fixtures/person.pcd`` against a 10.7 ms ``detect_kept``
@@ -258,6 +259,7 @@ def _cached_entry(robot: str, cached: Mapping[str, Any]) -> CachedFrame:
             bool(d["is_human"]),
             int(d["pixel_count"]),
             None if d["histogram"] is None else np.asarray(d["histogram"], dtype=_HIST_DTYPE),
+            part_features=None if d.get("parts") is None else np.asarray(d["parts"], dtype=_HIST_DTYPE),
         )
         for d in cached["domains"]
     )
@@ -358,23 +360,35 @@ class _WorkerState:
 
     @staticmethod
     def _cached(detector: Any, frame: Frame, analysis: Any) -> dict[str, Any]:
-        """What :func:`service.recent.cached_frame` keeps, with every human histogram computed."""
+        """What :func:`service.recent.cached_frame` keeps, with every human domain's features for
+        the detector's target method computed: the histogram (paper) or the body-part features
+        (parts, 32 floats)."""
         colour = frame.color
+        parts_method = detector.config.target_method == "parts"
         domains = []
         for i, domain in enumerate(analysis.detection.domains):
-            histogram = None
+            histogram = parts = None
             if domain.is_human and colour is not None:
-                histogram = analysis.histograms[i] if analysis.histograms else None
-                if histogram is None:
-                    x0, y0, x1, y1 = domain.box
-                    histogram = detector.colour_histogram(colour[y0 : y1 + 1, x0 : x1 + 1][analysis.masks[i]])
-                histogram = [float(v) for v in np.asarray(histogram, dtype=_HIST_DTYPE)]
+                x0, y0, x1, y1 = domain.box
+                if parts_method:
+                    parts = analysis.part_features[i] if analysis.part_features else None
+                    if parts is None:
+                        crop = colour[y0 : y1 + 1, x0 : x1 + 1]
+                        parts = detector.domain_part_features(crop, analysis.part_labels[i])
+                    parts = [float(v) for v in np.asarray(parts, dtype=_HIST_DTYPE)]
+                else:
+                    histogram = analysis.histograms[i] if analysis.histograms else None
+                    if histogram is None:
+                        pixels = colour[y0 : y1 + 1, x0 : x1 + 1][analysis.masks[i]]
+                        histogram = detector.colour_histogram(pixels)
+                    histogram = [float(v) for v in np.asarray(histogram, dtype=_HIST_DTYPE)]
             domains.append(
                 {
                     "human": domain.human,
                     "is_human": domain.is_human,
                     "pixel_count": domain.pixel_count,
                     "histogram": histogram,
+                    "parts": parts,
                 }
             )
         return {"frame_id": frame.frame_id, "has_colour": colour is not None, "domains": domains}

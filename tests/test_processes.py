@@ -35,7 +35,7 @@ from service.processes import run_detection
 from service.recent import RecentFrames
 from service.settings import Settings
 from service.targets import pennfudan_person_pixels
-from service.targets.references import cached_histogram
+from service.targets.references import cached_features
 
 zenoh = pytest.importorskip("zenoh")
 from client.zenoh_sender import zenoh_config  # noqa: E402
@@ -292,10 +292,10 @@ def test_the_recent_frames_get_the_histograms_enrolment_would_compute(state: Any
     for x, y in zip(a.domains, b.domains, strict=True):
         assert (x.human, x.is_human, x.pixel_count) == (y.human, y.is_human, y.pixel_count)
         if x.is_human:
-            assert x.crop is None  # 13 floats cross the pipe, not the colour box
-            np.testing.assert_array_equal(
-                cached_histogram(state.detector, x), cached_histogram(state.detector, y)
-            )
+            assert x.crop is None  # 13 or 32 floats cross the pipe, not the colour box
+            method = state.detector.config.target_method
+            mine_x = cached_features(state.detector, x, method)
+            np.testing.assert_allclose(mine_x, cached_features(state.detector, y, method), rtol=1e-12)
     assert a.nbytes < b.nbytes
 
 
