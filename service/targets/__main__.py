@@ -12,7 +12,7 @@ from typing import Any
 
 import service.targets
 from service.core.loading import source_models_dir
-from service.targets.negatives import GENERIC_NEGATIVES_FILE, build_generic_negatives
+from service.targets.negatives import GENERIC_NEGATIVES_FILE, GENERIC_PARTS_FILE, build_generic_negatives
 
 
 def _write_json_atomic(data: Any, path: Path) -> None:
@@ -41,7 +41,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     build.add_argument("--data", help="data directory (default: $FCM_PEOPLE_DATA or ../shared/data)")
     build.add_argument("--prefix", default="FudanPed", help="image name prefix to take persons from")
     build.add_argument(
-        "--out", help="file to write (default: the source checkout's models/generic_negatives.json)"
+        "--method", choices=("paper", "parts"), default="paper", help="the target method's features"
+    )
+    build.add_argument(
+        "--out",
+        help=f"file to write (default: the source checkout's models/{GENERIC_NEGATIVES_FILE}, "
+        f"parts: {GENERIC_PARTS_FILE})",
     )
     args = parser.parse_args(argv)
     from service.datasets import data_root
@@ -50,10 +55,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     checkout = source_models_dir()
     if args.out is None and checkout is None:
         parser.error("--out is required outside a source checkout (the installed models are read only)")
-    out = Path(args.out) if args.out else Path(str(checkout)) / GENERIC_NEGATIVES_FILE
-    negatives = build_generic_negatives(data, prefix=args.prefix)
+    default = GENERIC_PARTS_FILE if args.method == "parts" else GENERIC_NEGATIVES_FILE
+    out = Path(args.out) if args.out else Path(str(checkout)) / default
+    negatives = build_generic_negatives(data, prefix=args.prefix, method=args.method)
     _write_json_atomic(negatives, out)
-    print(f"wrote {len(negatives['ids'])} histograms to {out}")
+    print(f"wrote {len(negatives['ids'])} feature vectors to {out}")
     return 0
 
 

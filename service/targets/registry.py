@@ -23,7 +23,13 @@ from service.targets.enrolment import (
     check_name,
     enrol,
 )
-from service.targets.negatives import GenericNegatives, load_generic_negatives, shipped_generic_negatives
+from service.targets.negatives import (
+    GENERIC_NEGATIVES_FILE,
+    GENERIC_PARTS_FILE,
+    GenericNegatives,
+    load_generic_negatives,
+    shipped_generic_negatives,
+)
 from service.targets.references import FrameRef, enrol_by_reference
 
 log = logging.getLogger(__name__)
@@ -82,7 +88,7 @@ class TargetRegistry:
         detector: Detector,
         state_dir: Path,
         *,
-        generic: GenericNegatives | None = None,
+        generic: GenericNegatives | Sequence[GenericNegatives] | None = None,
         listeners: Sequence[Callable[[Detector], None]] = (),
         recent: RecentFrames | None = None,
     ) -> None:
@@ -104,10 +110,15 @@ class TargetRegistry:
         recent: RecentFrames | None = None,
     ) -> TargetRegistry:
         """A registry writing its profiles to ``state_dir/targets/``, with the generic negatives
-        found for ``models_dir`` (:func:`shipped_generic_negatives`)."""
-        path = shipped_generic_negatives(None if models_dir is None else Path(models_dir))
-        generic = None if path is None else load_generic_negatives(path, detector.config)
-        return cls(detector, Path(state_dir), generic=generic, recent=recent)
+        found for ``models_dir`` (:func:`shipped_generic_negatives`: those of the paper's method
+        and of the parts one)."""
+        folder = None if models_dir is None else Path(models_dir)
+        generic = []
+        for name in (GENERIC_NEGATIVES_FILE, GENERIC_PARTS_FILE):
+            path = shipped_generic_negatives(folder, name=name)
+            if path is not None:
+                generic.append(load_generic_negatives(path, detector.config))
+        return cls(detector, Path(state_dir), generic=generic or None, recent=recent)
 
     @property
     def detector(self) -> Detector:
