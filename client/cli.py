@@ -42,6 +42,7 @@ from .capture import BACKENDS, BaseSource, CameraIntrinsics, CapturedFrame, open
 from .capture.files import read_colour, read_depth, read_image
 from .enrolment import Example, Reference
 from .errors import CaptureError, ClientError, DetectTimeout, ServiceError
+from .numbers import attach_negative_values
 from .results import DetectionResult, EnrolmentResult, TargetInfo
 
 __all__ = [
@@ -138,13 +139,11 @@ def add_client_parsers(subparsers: Any) -> None:
     targets.set_defaults(handler=_targets)
 
 
-def add_remote_arguments(
-    parser: argparse.ArgumentParser, *, required: bool, mode_flags: Sequence[str] = ("--mode", "-m")
-) -> None:
+def add_remote_arguments(parser: argparse.ArgumentParser, *, required: bool) -> None:
     """``--to http://HOST:PORT | zenoh``, ``--timeout``, ``--wait`` and the Zenoh flags of ``send``.
 
-    ``mode_flags`` name the Zenoh mode option (``enrol`` has ``--mode`` for the pipeline, so it
-    passes ``("--zenoh-mode",)``); its value is ``args.zenoh_mode``.  The Zenoh flags default to
+    ``--mode`` (``-m``) is the Zenoh mode, as in ``serve`` and ``send``; its value is
+    ``args.zenoh_mode``.  The Zenoh flags default to
     None (``--key-prefix`` too: ``fcm`` is applied when it is used) so that
     :func:`remote_flags_given` can tell which were given.
     """
@@ -167,13 +166,12 @@ def add_remote_arguments(
     )
     z = parser.add_argument_group("Zenoh (with --to zenoh; flags as in zenoh's own tools)")
     z.add_argument(
-        *mode_flags, dest="zenoh_mode", choices=["peer", "client"], help="Zenoh mode (default peer)"
+        "--mode", "-m", dest="zenoh_mode", choices=["peer", "client"], help="Zenoh mode (default peer)"
     )
     z.add_argument("--connect", "-e", action="append", help="endpoint to connect to (repeatable)")
     z.add_argument("--listen", "-l", action="append", help="endpoint to listen on (repeatable)")
     z.add_argument("--config", "-c", help="Zenoh JSON5 configuration file")
     z.add_argument("--key-prefix", help="key prefix, as the service's (default fcm)")
-    parser.set_defaults(zenoh_mode_flag=mode_flags[0])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -378,7 +376,7 @@ def _record(args: argparse.Namespace) -> int:
 
 _CLI_ROBOT = "fcm-people-cli"  # the Zenoh sender's robot id: it publishes no frame
 _ZENOH_FLAGS = {
-    "zenoh_mode": "--zenoh-mode",
+    "zenoh_mode": "--mode",
     "connect": "--connect",
     "listen": "--listen",
     "config": "--config",
@@ -388,8 +386,7 @@ _FILE_FLAGS = ("depth", "color", "mask", "domain_id")
 
 
 def _zenoh_flags_given(args: argparse.Namespace) -> list[str]:
-    flags = {**_ZENOH_FLAGS, "zenoh_mode": getattr(args, "zenoh_mode_flag", "--zenoh-mode")}
-    return [flag for dest, flag in flags.items() if getattr(args, dest, None) is not None]
+    return [flag for dest, flag in _ZENOH_FLAGS.items() if getattr(args, dest, None) is not None]
 
 
 def remote_flags_given(args: argparse.Namespace) -> list[str]:
@@ -646,7 +643,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m client.cli send|record|targets ...`` (the same as ``fcm-people send|record|targets``)."""
     parser = argparse.ArgumentParser(prog="fcm-people", description=__doc__.split("\n\n")[0])
     add_client_parsers(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = parser.parse_args(attach_negative_values(argv, ("--intrinsics",)))
     return int(args.handler(args))
 
 

@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from client.numbers import attach_negative_values
 from service.cli_arguments import (
     add_floor_arguments,
     add_model_arguments,
@@ -32,6 +34,10 @@ from service.core.frame import FloorPlane, Frame, FrameError, Intrinsics
 from service.core.models import ModelError
 
 __all__ = ["main"]
+
+
+# flags whose value may start with a minus sign (a pasted plane or camera matrix)
+VALUE_FLAGS = ("--floor-plane", "--intrinsics")
 
 
 def _floor_from_args(args: argparse.Namespace) -> FloorPlane | None:
@@ -199,11 +205,11 @@ def _add_enrol(commands: argparse._SubParsersAction) -> None:
         "--negative-ref", action="append", metavar="ROBOT/FRAME_ID/DOMAIN_ID", help="with --to: a negative"
     )
     enrol.add_argument("--threshold", type=float, help="decision threshold (default: 0.65, the service's)")
-    add_model_arguments(enrol, target=False)
+    add_model_arguments(enrol, target=False, zenoh_mode=True)
     enrol.add_argument(
         "--json", action="store_true", help="print the enrolment (the service's reply) as JSON"
     )
-    add_remote_arguments(enrol, required=False, mode_flags=("--zenoh-mode",))
+    add_remote_arguments(enrol, required=False)
     enrol.set_defaults(handler=_enrol)
 
 
@@ -352,12 +358,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = parser.parse_args(attach_negative_values(argv, VALUE_FLAGS))
     try:
         return int(args.handler(args))
     except (FrameError, ModelError, ValueError, FileNotFoundError) as exc:
         print(f"fcm-people {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of stdout went away (| head): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

@@ -25,16 +25,29 @@ def add_floor_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--roll", type=float, default=0.0, help="camera roll, degrees")
 
 
-def add_model_arguments(parser: argparse.ArgumentParser, *, target: bool = True) -> None:
-    """``--models DIR``, ``--state-dir DIR``, ``--pipeline default|paper`` (alias ``--mode``) and
-    ``--target FILE``."""
+class _NotThePipeline(argparse.Action):
+    """``--mode`` where it is not the Zenoh mode: say which flag is meant."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object, **kwargs: object) -> None:
+        parser.error(
+            "--mode is the Zenoh mode (peer or client: serve, send, enrol --to zenoh); "
+            "the pipeline variant is --pipeline default|paper"
+        )
+
+
+def add_model_arguments(
+    parser: argparse.ArgumentParser, *, target: bool = True, zenoh_mode: bool = False
+) -> None:
+    """``--models DIR``, ``--state-dir DIR``, ``--pipeline default|paper`` and ``--target FILE``.
+
+    ``--mode`` is the Zenoh mode in every command that has one (``serve``, ``send``, ``enrol``);
+    elsewhere (``zenoh_mode`` False) it is refused with a message naming ``--pipeline``."""
     parser.add_argument(
         "--models", help="model directory (default: $FCM_PEOPLE_MODELS or the shipped models/)"
     )
     add_state_argument(parser)
     parser.add_argument(
         "--pipeline",
-        "--mode",
         dest="mode",
         choices=["default", "paper"],
         default="default",
@@ -42,6 +55,8 @@ def add_model_arguments(parser: argparse.ArgumentParser, *, target: bool = True)
     )
     if target:
         parser.add_argument("--target", help="target colour model file")
+    if not zenoh_mode:
+        parser.add_argument("--mode", nargs="?", action=_NotThePipeline, help=argparse.SUPPRESS)
 
 
 def add_ros2_arguments(parser: argparse.ArgumentParser) -> None:

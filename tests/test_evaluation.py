@@ -267,7 +267,8 @@ def test_silhouette_set_round_trip(tmp_path, capsys):
         items.append((mask, bool(n % 2), f"synthetic#{n}", f"g{n}"))
     root = write_silhouette_set(tmp_path / "sil", items).parent
     out = tmp_path / "res"
-    assert fcm_cli.main(["evaluate", str(root), "--mode", "paper", "--out", str(out), "--no-progress"]) == 0
+    argv = ["evaluate", str(root), "--pipeline", "paper", "--out", str(out), "--no-progress"]
+    assert fcm_cli.main(argv) == 0
     assert "n/a (silhouettes have no colour)" in capsys.readouterr().out
     assert (out / "human_curve.png").is_file() and (out / "silhouettes.csv").is_file()
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import importlib
 import io
-import math
 import re
 import time
 from collections.abc import Iterator
@@ -28,6 +27,7 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import CaptureError
+from ..numbers import parse_intrinsics
 from ..wire import encode_frame
 
 __all__ = [
@@ -53,14 +53,11 @@ class CameraIntrinsics(NamedTuple):
 
     @classmethod
     def parse(cls, text: str) -> CameraIntrinsics:
-        """``"fx,fy,cx,cy"`` (commas or spaces)."""
-        parts = [p for p in str(text).replace(",", " ").split() if p]
-        try:
-            values = [float(p) for p in parts]
-        except ValueError:
-            values = []
-        if len(values) != 4 or not all(math.isfinite(v) for v in values) or min(values[:2]) <= 0:
-            raise ValueError(f"intrinsics: expected 'fx,fy,cx,cy' (pixels, fx, fy > 0), got {text!r}")
+        """``"fx,fy,cx,cy"`` (commas or spaces), or the nine numbers of a camera matrix ``K``
+        (:func:`client.numbers.parse_intrinsics`)."""
+        values = parse_intrinsics(text)
+        if min(values[:2]) <= 0:
+            raise ValueError(f"intrinsics: fx and fy must be positive (pixels), got {text!r}")
         return cls(*values)
 
 

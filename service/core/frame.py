@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from client.numbers import parse_intrinsics, parse_numbers, parse_plane
+
 __all__ = ["FloorPlane", "Frame", "FrameError", "Intrinsics", "parse_floats"]
 
 
@@ -26,17 +28,12 @@ class FrameError(ValueError):
 
 
 def parse_floats(text: str, count: int, what: str) -> tuple[float, ...]:
-    """Parse ``"v1,v2,..."`` into exactly ``count`` finite floats, naming ``what`` on error."""
-    parts = [p.strip() for p in str(text).split(",")]
-    if len(parts) != count:
-        raise FrameError(f"{what}: expected {count} comma-separated numbers, got {len(parts)} in {text!r}")
+    """Parse ``"v1,v2,..."`` into exactly ``count`` finite floats, naming ``what`` on error
+    (:func:`client.numbers.parse_numbers`: commas, spaces, brackets)."""
     try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        raise FrameError(f"{what}: expected {count} comma-separated numbers, got {text!r}") from None
-    if not all(math.isfinite(v) for v in values):
-        raise FrameError(f"{what}: values must be finite, got {text!r}")
-    return values
+        return parse_numbers(text, (count,), what)
+    except ValueError as exc:
+        raise FrameError(str(exc)) from None
 
 
 @dataclass(frozen=True)
@@ -57,8 +54,12 @@ class Intrinsics:
 
     @classmethod
     def parse(cls, text: str) -> Intrinsics:
-        """Read ``"fx,fy,cx,cy"``."""
-        return cls(*parse_floats(text, 4, "intrinsics (fx,fy,cx,cy)"))
+        """Read ``"fx,fy,cx,cy"`` or the nine numbers of a camera matrix ``K``
+        (:func:`client.numbers.parse_intrinsics`)."""
+        try:
+            return cls(*parse_intrinsics(text))
+        except ValueError as exc:
+            raise FrameError(str(exc)) from None
 
     def as_tuple(self) -> tuple[float, float, float, float]:
         return (self.fx, self.fy, self.cx, self.cy)
@@ -97,8 +98,11 @@ class FloorPlane:
 
     @classmethod
     def parse(cls, text: str) -> FloorPlane:
-        """Read ``"a,b,c,d"``."""
-        return cls(*parse_floats(text, 4, "floor plane (a,b,c,d)"))
+        """Read ``"a,b,c,d"``, or the plane as PCL prints it (:func:`client.numbers.parse_plane`)."""
+        try:
+            return cls(*parse_plane(text))
+        except ValueError as exc:
+            raise FrameError(str(exc)) from None
 
     @classmethod
     def from_sensor_pose(cls, height_m: float, pitch_deg: float = 0.0, roll_deg: float = 0.0) -> FloorPlane:
