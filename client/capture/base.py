@@ -196,6 +196,7 @@ class BaseSource:
     """
 
     name = "source"
+    live = False  # a camera delivering frames now (True), or a recording or files (False)
 
     def __init__(self, *, frames: int | None = None) -> None:
         if frames is not None and frames < 1:

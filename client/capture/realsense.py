@@ -1,4 +1,4 @@
-"""Intel RealSense cameras (D400, L500, D500 series) and ``.bag`` recordings, via pyrealsense2.
+"""Intel RealSense cameras (D400, L500, D500 series) and their recordings, via pyrealsense2.
 
 Depth is aligned to the colour stream with ``rs.align(rs.stream.color)``, so depth and colour
 share the colour camera's pixel grid and the intrinsics are the colour stream's (read from the
@@ -6,8 +6,14 @@ aligned depth frame's stream profile).  Without colour, the depth stream's own i
 Depth units are converted to millimetres with the device's depth scale (D400: 1 mm already;
 L515: 0.25 mm).  Lens distortion is not removed (D400 colour is close to distortion-free).
 
-A ``.bag`` recorded by the RealSense Viewer or ``rs-record`` plays back through the same path;
-``realtime=False`` delivers every frame as fast as it is consumed.
+A recording plays back through the same path: ``.bag`` (rosbag1: the RealSense Viewer and
+``rs-record`` of librealsense up to 2.55) or ``.db3`` (rosbag2: what ``rs.recorder`` writes from
+2.56 on, which refuses ``.bag``).  The depth scale and the intrinsics come from the recording.
+Recordings always play at their recorded pace: librealsense's pipeline plays into a one-frame
+queue and drops a frame that is not read before the next one arrives, so a reader that keeps
+up with the camera's rate gets every frame, and "as fast as possible" would lose frames
+instead (``realtime`` is accepted for symmetry and ignored).  Playback is held until the
+first read.
 """
 
 from __future__ import annotations
@@ -21,18 +27,22 @@ import numpy as np
 from ..errors import CaptureError
 from .base import BaseSource, CameraIntrinsics, CapturedFrame, import_driver
 
-__all__ = ["HINT", "RealSenseSource"]
+__all__ = ["HINT", "RECORDING_SUFFIXES", "RealSenseSource"]
 
 HINT = "install the driver with: pip install pyrealsense2 (the fcm-people[realsense] extra)"
 
+RECORDING_SUFFIXES = (".bag", ".db3")
+
+_POLL_MS = 100  # playback: how often the end of the recording is checked while waiting
+
 
 class RealSenseSource(BaseSource):
-    """A RealSense camera, or a ``.bag`` file when ``bag`` is given.
+    """A RealSense camera, or a recording (``.bag`` or ``.db3``) when ``bag`` is given.
 
     Parameters
     ----------
     bag : path, optional
-        Play this recording instead of a live camera.
+        Play this recording (``.bag`` or ``.db3``) instead of a live camera.
     serial : str, optional
         The camera's serial number when several are connected.
     width, height, fps : int
@@ -40,9 +50,9 @@ class RealSenseSource(BaseSource):
     color : bool
         Also stream colour (registered to depth through ``rs.align``).
     realtime : bool
-        Bag playback at recorded speed (True) or as fast as frames are read (False).
+        Ignored: recordings play at their recorded pace (see the module docstring).
     loop : bool
-        Repeat a bag forever.
+        Repeat a recording forever.
     timeout_s : float
         Longest wait for a frame from a live camera.
     """
@@ -65,11 +75,16 @@ class RealSenseSource(BaseSource):
     ) -> None:
         super().__init__(frames=frames)
         self.bag = None if bag is None else Path(bag)
+        self.live = self.bag is None
         self.serial, self.width, self.height, self.fps = serial, width, height, fps
         self.color, self.realtime, self.loop, self.timeout_s = color, realtime, loop, timeout_s
         self._rs: Any = None
         self._pipeline: Any = None
         self._align: Any = None
+        self._playback: Any = None
+        self._pending: CapturedFrame | None = None
+        self._pending_number = -1
+        self._delivered_number = self._first_number = -1
         self._scale_mm = 1.0
 
     def _open(self) -> None:
@@ -77,9 +92,12 @@ class RealSenseSource(BaseSource):
         config = rs.config()
         if self.bag is not None:
             if not self.bag.is_file():
-                raise CaptureError(f"realsense: bag file {self.bag} not found")
+                raise CaptureError(f"realsense: recording {self.bag} not found")
             config.enable_device_from_file(str(self.bag), repeat_playback=self.loop)
-            config.enable_all_streams()
+            if self.color:
+                config.enable_all_streams()
+            else:  # depth alone: no syncer holding a frame back for a colour partner
+                config.enable_stream(rs.stream.depth)
         else:
             devices = rs.context().query_devices()
             if len(devices) == 0:
@@ -95,6 +113,8 @@ class RealSenseSource(BaseSource):
                 config.enable_stream(rs.stream.color, self.width, self.height, rs.format.rgb8, self.fps)
         self._pipeline = rs.pipeline()
         try:
+            if self.bag is not None:
+                config.resolve(self._pipeline).get_device().as_playback().set_real_time(True)
             profile = self._pipeline.start(config)
         except RuntimeError as exc:
             self._pipeline = None
@@ -107,7 +127,10 @@ class RealSenseSource(BaseSource):
             ) from None
         device = profile.get_device()
         if self.bag is not None:
-            device.as_playback().set_real_time(bool(self.realtime))
+            # Held until the first read: the pipeline plays into a one-frame queue, and a frame
+            # not read before the next one arrives is lost.
+            self._playback = device.as_playback()
+            self._playback.pause()
         self._scale_mm = float(device.first_depth_sensor().get_depth_scale()) * 1000.0
         streams = {s.stream_type() for s in profile.get_streams()}
         if rs.stream.depth not in streams:
@@ -115,38 +138,90 @@ class RealSenseSource(BaseSource):
         self._align = rs.align(rs.stream.color) if self.color and rs.stream.color in streams else None
 
     def _read(self) -> CapturedFrame | None:
-        rs, pipeline = self._rs, self._pipeline
+        if self._playback is None:
+            while True:
+                ok, frames = self._pipeline.try_wait_for_frames(int(self.timeout_s * 1000))
+                if not ok:
+                    raise CaptureError(f"realsense: no frame within {self.timeout_s} s (camera unplugged?)")
+                converted = self._convert(frames)
+                if converted is not None:
+                    return converted[1]
+        # A recording: the pipeline's syncer emits a set for every new frame of either stream,
+        # each paired with the other stream's latest (depth 2 with colour 1, then depth 2 with
+        # colour 2).  One set per depth frame is delivered, the one whose colour is closest in
+        # time, and none whose colour is more than half a frame away (its own colour frame was
+        # lost), so every depth frame read comes once, with the colour recorded with it.
+        if self._playback.current_status() == self._rs.playback_status.paused:
+            self._playback.resume()
         while True:
-            ok, frames = pipeline.try_wait_for_frames(int(self.timeout_s * 1000))
+            ok, frames = self._wait_recording(self._pipeline)
             if not ok:
-                if self.bag is not None:
-                    return None  # end of the recording
-                raise CaptureError(f"realsense: no frame within {self.timeout_s} s (camera unplugged?)")
-            if self._align is not None:
-                frames = self._align.process(frames)
-            depth_frame = frames.get_depth_frame()
-            if not depth_frame:
+                pending, self._pending = self._pending, None
+                return None if pending is None else self._deliver(pending)
+            converted = self._convert(frames)
+            if converted is None:
                 continue
-            color_frame = frames.get_color_frame() if self._align is not None else None
-            if self._align is not None and not color_frame:
+            number, frame = converted
+            held = self._pending_number if self._pending is not None else -1
+            wrapped = self.loop and number <= self._first_number
+            if (number <= self._delivered_number or number < held) and not wrapped:
+                continue  # librealsense re-emits frames around a pause: never one twice or backwards
+            if frame.extra["colour_gap_s"] > frame.extra["half_period_s"]:
+                continue  # its own colour frame was dropped: the colour is another frame's
+            if number == self._pending_number and self._pending is not None:
+                if frame.extra["colour_gap_s"] <= self._pending.extra["colour_gap_s"]:
+                    self._pending = frame
                 continue
-            break
+            pending, self._pending, self._pending_number = self._pending, frame, number
+            if pending is not None:
+                return self._deliver(pending)
+
+    def _deliver(self, frame: CapturedFrame) -> CapturedFrame:
+        number = int(frame.frame_id.removeprefix("rs-"))
+        if self._first_number < 0:
+            self._first_number = number
+        self._delivered_number = number
+        return frame
+
+    def _convert(self, frames: Any) -> tuple[int, CapturedFrame] | None:
+        """The depth frame's number and the frame (copied out of librealsense's buffers), or
+        None for a set without depth (or without colour when colour is aligned)."""
+        rs = self._rs
+        if self._align is not None:
+            frames = self._align.process(frames)
+        depth_frame = frames.get_depth_frame()
+        color_frame = frames.get_color_frame() if self._align is not None else None
+        if not depth_frame or (self._align is not None and not color_frame):
+            return None
         intr = depth_frame.profile.as_video_stream_profile().get_intrinsics()
         depth = np.array(depth_frame.get_data(), dtype=np.uint16, copy=True)
         if abs(self._scale_mm - 1.0) > 1e-6:
             depth = np.clip(np.rint(depth * self._scale_mm), 0, 65535).astype(np.uint16)
-        color = None
-        if color_frame:
-            color = _rgb(rs, color_frame)
-        return CapturedFrame(
+        number = int(depth_frame.get_frame_number())
+        gap = abs(color_frame.get_timestamp() - depth_frame.get_timestamp()) / 1000.0 if color_frame else 0.0
+        return number, CapturedFrame(
             depth=depth,
             intrinsics=CameraIntrinsics(float(intr.fx), float(intr.fy), float(intr.ppx), float(intr.ppy)),
-            color=color,
-            timestamp=float(frames.get_timestamp()) / 1000.0,
-            frame_id=f"rs-{int(frames.get_frame_number())}",
+            color=_rgb(rs, color_frame) if color_frame else None,
+            timestamp=float(depth_frame.get_timestamp()) / 1000.0,
+            frame_id=f"rs-{number}",
+            extra={"colour_gap_s": gap, "half_period_s": 0.5 / max(int(depth_frame.profile.fps()), 1)},
         )
 
+    def _wait_recording(self, pipeline: Any) -> tuple[bool, Any]:
+        """The pipeline's next set; a recording ends when its playback has stopped."""
+        waited = 0
+        while True:
+            ok, frames = pipeline.try_wait_for_frames(_POLL_MS)
+            if ok:
+                return ok, frames
+            waited += _POLL_MS
+            stopped = self._playback.current_status() == self._rs.playback_status.stopped
+            if stopped or waited >= self.timeout_s * 1000:
+                return False, None
+
     def _close(self) -> None:
+        self._playback = self._pending = None
         if self._pipeline is not None:
             pipeline, self._pipeline = self._pipeline, None
             pipeline.stop()
