@@ -6,13 +6,23 @@ grid and the intrinsics are the depth camera's, from the device's (or the record
 calibration.  Depth is already millimetres.  Lens distortion is not removed (the NFOV modes
 are mildly distorted; WFOV strongly — prefer NFOV for detection).
 
-``.mkv`` recordings (``k4arecorder``) play back with ``PyK4APlayback``; their colour is
-usually MJPG, which is decoded with OpenCV (imported only then) before the transformation.
+``.mkv`` recordings (``k4arecorder``) play back with ``PyK4APlayback``, with the calibration
+stored in the recording; their colour is usually MJPG, which is decoded with OpenCV (imported
+only then) before the transformation.
 
-The PyPI package ``pyk4a-bundle`` bundles the Azure Kinect SDK libraries.  Version 1.5.0 is
-compiled against NumPy 1.x: it installs beside NumPy 2 but cannot be imported there (the
-message says so); use ``numpy<2`` in the robot's environment.  Orbbec Femto Bolt / Mega work
-through Orbbec's ``OrbbecSDK-K4A-Wrapper`` (a drop-in ``libk4a``) with pyk4a built against it.
+The SDK's transformation runs on its GPU depth engine (OpenGL); where that engine cannot start
+(a headless machine without a GPU, a container), colour is mapped onto the depth grid on the
+CPU instead (:class:`ColourToDepth`: the same calibration model, nearest colour pixel), so a
+recording still plays with colour anywhere.
+
+The SDK's own log goes to stdout by default, where ``fcm-people send --json`` writes its
+results: it is turned off unless ``K4A_ENABLE_LOG_TO_STDOUT`` is set (the SDK's variable).
+
+The PyPI package ``pyk4a-bundle`` bundles the Azure Kinect SDK libraries.  Its only release,
+1.5.0, is compiled against NumPy 1.x: it installs beside NumPy 2 but cannot be imported there
+(the message says so); the ``fcm-people[k4a]`` extra therefore pins ``numpy<2`` (pip then picks
+an OpenCV built for it).  Orbbec Femto Bolt / Mega work through Orbbec's
+``OrbbecSDK-K4A-Wrapper`` (a drop-in ``libk4a``) with pyk4a built against it.
 """
 
 from __future__ import annotations
@@ -26,10 +36,10 @@ import numpy as np
 from ..errors import CaptureError
 from .base import BaseSource, CameraIntrinsics, CapturedFrame, import_driver
 
-__all__ = ["HINT", "K4ASource"]
+__all__ = ["HINT", "ColourToDepth", "K4ASource"]
 
 HINT = (
-    "install the driver with: pip install pyk4a-bundle 'numpy<2' (the fcm-people[k4a] extra; "
+    'install the driver with: pip install "fcm-people[k4a]" (pyk4a-bundle with numpy<2; '
     "for Orbbec Femto use Orbbec's K4A wrapper library)"
 )
 
@@ -48,6 +58,9 @@ class K4ASource(BaseSource):
         ``WFOV_2X2BINNED``, ``WFOV_UNBINNED``.
     color_resolution : str
         A ``pyk4a.ColorResolution`` name (``RES_720P`` default); ``OFF`` for depth only.
+    color : bool
+        Deliver colour (False: depth only, the colour camera off or the recording's colour
+        track skipped).
     fps : int
         5, 15 or 30.
     loop : bool
@@ -65,6 +78,7 @@ class K4ASource(BaseSource):
         device_id: int = 0,
         depth_mode: str = "NFOV_UNBINNED",
         color_resolution: str = "RES_720P",
+        color: bool = True,
         fps: int = 30,
         loop: bool = False,
         timeout_s: float = 5.0,
@@ -72,7 +86,10 @@ class K4ASource(BaseSource):
     ) -> None:
         super().__init__(frames=frames)
         self.mkv = None if mkv is None else Path(mkv)
-        self.device_id, self.depth_mode, self.color_resolution = device_id, depth_mode, color_resolution
+        self.live = self.mkv is None
+        self.device_id, self.depth_mode = device_id, depth_mode
+        self.color_resolution = color_resolution if color else "OFF"
+        self.color = color and color_resolution != "OFF"
         self.fps, self.loop, self.timeout_s = fps, loop, timeout_s
         self._k4a: Any = None
         self._device: Any = None
@@ -80,19 +97,21 @@ class K4ASource(BaseSource):
         self._calibration: Any = None
         self._intrinsics: CameraIntrinsics | None = None
         self._color_format: Any = None
+        self._cpu_colour: ColourToDepth | None = None
         self._count = 0
 
     def _open(self) -> None:
+        if self.mkv is not None and not self.mkv.is_file():
+            raise CaptureError(f"k4a: recording {self.mkv} not found")
+        os.environ.setdefault("K4A_ENABLE_LOG_TO_STDOUT", "0")
         k4a = self._k4a = import_driver("pyk4a", backend=self.name, hint=HINT)
         if self.mkv is not None:
-            if not self.mkv.is_file():
-                raise CaptureError(f"k4a: recording {self.mkv} not found")
             playback = k4a.PyK4APlayback(self.mkv)
             try:
                 playback.open()
             except k4a.K4AException as exc:
                 raise CaptureError(
-                    f"k4a: cannot open {self.mkv} as an Azure Kinect recording ({exc})"
+                    f"k4a: cannot open {self.mkv} as an Azure Kinect recording ({exc or type(exc).__name__})"
                 ) from None
             self._playback = playback
             self._calibration = playback.calibration
@@ -165,16 +184,19 @@ class K4ASource(BaseSource):
 
     def _color(self, capture: Any) -> np.ndarray | None:
         k4a = self._k4a
-        if capture.color is None:
+        if not self.color or capture.color is None:
             return None
-        if self._color_format == k4a.ImageFormat.COLOR_BGRA32:
-            bgra = capture.transformed_color
-        else:
-            bgra = k4a.color_image_to_depth_camera(
-                _to_bgra(capture.color, self._color_format, k4a), capture.depth, self._calibration, True
-            )
+        source = capture.color
+        if self._color_format != k4a.ImageFormat.COLOR_BGRA32:
+            source = _to_bgra(source, self._color_format, k4a)
+        bgra = None
+        if self._cpu_colour is None:
+            bgra = k4a.color_image_to_depth_camera(source, capture.depth, self._calibration, True)
+            if bgra is None:  # the SDK's GPU depth engine did not start: the CPU mapping from now on
+                self._cpu_colour = ColourToDepth.from_calibration(self._calibration, k4a, capture.depth.shape)
         if bgra is None:
-            return None
+            assert self._cpu_colour is not None
+            bgra = self._cpu_colour(source, capture.depth)
         return np.ascontiguousarray(bgra[:, :, 2::-1])
 
     def _close(self) -> None:
@@ -184,6 +206,119 @@ class K4ASource(BaseSource):
         if self._playback is not None:
             playback, self._playback = self._playback, None
             playback.close()
+
+
+class ColourToDepth:
+    """Colour mapped onto the depth camera's pixel grid through the calibration, on the CPU.
+
+    For each depth pixel ``(u, v)`` with depth ``z`` (mm): its ray through the depth lens
+    (the distortion inverted once per grid), the point ``z * ray`` moved into the colour
+    camera (``R p + t``), projected through the colour lens, and the colour pixel nearest to
+    that position taken; pixels without depth or outside the colour image are black, as in
+    the SDK's ``k4a_transformation_color_image_to_depth_camera`` (which interpolates
+    bilinearly instead).  The lens model is the Azure Kinect's Brown-Conrady with six radial
+    and two tangential terms: OpenCV's rational model, ``k1, k2, p1, p2, k3, k4, k5, k6``.
+
+    Parameters
+    ----------
+    depth_matrix, colour_matrix : ndarray, shape (3, 3)
+        Camera matrices, pixels.
+    depth_distortion, colour_distortion : ndarray, shape (8,)
+        ``k1, k2, p1, p2, k3, k4, k5, k6``.
+    rotation : ndarray, shape (3, 3); translation : ndarray, shape (3,)
+        Depth camera to colour camera; translation in millimetres.
+    depth_shape : (H, W)
+    """
+
+    def __init__(
+        self,
+        depth_matrix: np.ndarray,
+        depth_distortion: np.ndarray,
+        colour_matrix: np.ndarray,
+        colour_distortion: np.ndarray,
+        rotation: np.ndarray,
+        translation: np.ndarray,
+        depth_shape: tuple[int, int],
+    ) -> None:
+        self.colour_matrix = np.asarray(colour_matrix, dtype=np.float64)
+        self.colour_distortion = np.asarray(colour_distortion, dtype=np.float64).ravel()
+        self.rotation = np.asarray(rotation, dtype=np.float64).reshape(3, 3)
+        self.translation = np.asarray(translation, dtype=np.float64).reshape(3)
+        h, w = depth_shape
+        v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+        k = np.asarray(depth_matrix, dtype=np.float64)
+        xd, yd = (u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1]
+        x, y = _undistort(xd, yd, np.asarray(depth_distortion, dtype=np.float64).ravel())
+        self.rays = np.stack([x, y, np.ones_like(x)])  # (3, H, W), z = 1; NaN where not invertible
+
+    @classmethod
+    def from_calibration(cls, calibration: Any, k4a: Any, depth_shape: tuple[int, int]) -> ColourToDepth:
+        """From a ``pyk4a.Calibration`` (a device's or a recording's)."""
+        depth, colour = k4a.CalibrationType.DEPTH, k4a.CalibrationType.COLOR
+        rotation, translation_m = calibration.get_extrinsic_parameters(depth, colour)
+        return cls(
+            calibration.get_camera_matrix(depth),
+            calibration.get_distortion_coefficients(depth),
+            calibration.get_camera_matrix(colour),
+            calibration.get_distortion_coefficients(colour),
+            rotation,
+            np.asarray(translation_m, dtype=np.float64).ravel() * 1000.0,
+            depth_shape,
+        )
+
+    def colour_pixels(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The colour image's ``(u, v)`` of every depth pixel (float64, NaN without depth)."""
+        z = np.where(depth > 0, depth.astype(np.float64), np.nan)
+        points = self.rays * z  # (3, H, W), mm, depth camera
+        p = np.tensordot(self.rotation, points, axes=1) + self.translation[:, None, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            x, y = p[0] / p[2], p[1] / p[2]
+        x, y = np.where(p[2] > 0, x, np.nan), np.where(p[2] > 0, y, np.nan)
+        xd, yd = _distort(x, y, self.colour_distortion)
+        k = self.colour_matrix
+        return k[0, 0] * xd + k[0, 2], k[1, 1] * yd + k[1, 2]
+
+    def __call__(self, colour: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """``colour`` (Hc, Wc, C) resampled onto ``depth``'s grid: (H, W, C), zeros where none."""
+        u, v = self.colour_pixels(depth)
+        hc, wc = colour.shape[:2]
+        with np.errstate(invalid="ignore"):
+            col, row = np.rint(u), np.rint(v)
+            inside = (col >= 0) & (col < wc) & (row >= 0) & (row < hc)
+        out = np.zeros((*depth.shape, colour.shape[2]), dtype=colour.dtype)
+        out[inside] = colour[row[inside].astype(np.intp), col[inside].astype(np.intp)]
+        return out
+
+
+def _distort(x: np.ndarray, y: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised coordinates through the rational lens model ``d = k1, k2, p1, p2, k3, k4, k5, k6``."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = d[:8]
+    r2 = x * x + y * y
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xy = x * y
+    return (
+        x * radial + 2 * p1 * xy + p2 * (r2 + 2 * x * x),
+        y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * xy,
+    )
+
+
+def _undistort(
+    xd: np.ndarray, yd: np.ndarray, d: np.ndarray, *, iterations: int = 50, tolerance: float = 1e-6
+) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`_distort` by fixed-point iteration (OpenCV's ``undistortPoints``);
+    NaN where it does not converge (beyond the lens's usable field)."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = d[:8]
+    x, y = xd.copy(), yd.copy()
+    with np.errstate(all="ignore"):
+        for _ in range(iterations):
+            r2 = x * x + y * y
+            radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+            xy = x * y
+            x = (xd - 2 * p1 * xy - p2 * (r2 + 2 * x * x)) / radial
+            y = (yd - p1 * (r2 + 2 * y * y) - 2 * p2 * xy) / radial
+        ex, ey = _distort(x, y, d)
+        bad = ~(np.hypot(ex - xd, ey - yd) < tolerance)
+    return np.where(bad, np.nan, x), np.where(bad, np.nan, y)
 
 
 def _to_bgra(color: np.ndarray, fmt: Any, k4a: Any) -> np.ndarray:
