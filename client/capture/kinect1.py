@@ -23,8 +23,8 @@ from .base import BaseSource, CameraIntrinsics, CapturedFrame, import_driver
 __all__ = ["HINT", "Kinect1Source"]
 
 HINT = (
-    "install libfreenect and its Python binding: apt-get install libfreenect-dev python3-freenect "
-    "(use a venv made with --system-site-packages), or pip install freenect after libfreenect-dev"
+    "install libfreenect, then its Python binding: apt-get install libfreenect-dev, "
+    'pip install "fcm-people[kinect1]" (pip builds freenect against it; Debian has no python3-freenect)'
 )
 
 _DEVICE_CAMERA = 0x02
@@ -85,6 +85,7 @@ class Kinect1Source(BaseSource):
     """A Kinect v1 (``index`` picks one of several)."""
 
     name = "kinect1"
+    live = True
 
     def __init__(self, *, index: int = 0, color: bool = True, frames: int | None = None) -> None:
         super().__init__(frames=frames)

@@ -37,6 +37,7 @@ class Kinect2Source(BaseSource):
     """A Kinect v2 (``serial`` picks one of several; ``pipeline`` cpu, opengl, opencl or cuda)."""
 
     name = "kinect2"
+    live = True
 
     def __init__(
         self,
