@@ -55,8 +55,9 @@ __all__ = [
 
 _SOURCE_HELP = (
     f"{'|'.join(b for b in BACKENDS if b != 'replay')}|replay:PATH; a device or recording may follow "
-    "a colon (realsense:SERIAL, realsense:x.bag, k4a:1, k4a:x.mkv, openni:x.oni); PATH is a session "
-    "directory, depth/colour images, PCD files, or a .bag/.mkv/.oni"
+    "a colon (realsense:SERIAL, realsense:x.db3 or x.bag, k4a:1, k4a:x.mkv, openni:x.oni: recordings "
+    "carry their intrinsics); PATH is a session directory, depth/colour images, PCD files, or a "
+    ".bag/.db3/.mkv/.oni"
 )
 
 
@@ -77,7 +78,10 @@ def _add_source_args(parser: argparse.ArgumentParser) -> None:
         action="store_false",
         help="replay: as fast as possible (not paced by the recorded timestamps)",
     )
-    src.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels, for image files (which carry none)")
+    src.add_argument(
+        "--intrinsics",
+        help="fx,fy,cx,cy in pixels, for image files (which carry none) or a .oni without them",
+    )
     src.add_argument(
         "--depth-unit-mm", type=float, default=1.0, help="image files: millimetres per depth unit (TUM: 0.2)"
     )
@@ -261,18 +265,33 @@ class Status:
             self.out.write(text + "\n")
         self.out.flush()
 
-    def finish(self) -> None:
+    def finish(self, *, failed: bool = False) -> None:
+        """The last status line; after a failure only if a frame was sent (no zero line)."""
+        if failed and not self.stats.sent:
+            if self.tty and self._shown:
+                self.out.write("\n")
+            return
         self.show(force=True)
         if self.tty:
             self.out.write("\n")
             self.out.flush()
 
 
+def _http_client() -> Any:
+    """:class:`~client.http.HttpClient`, or a :class:`ClientError` saying how to install httpx."""
+    try:
+        from .http import HttpClient
+    except ModuleNotFoundError as exc:
+        if exc.name != "httpx":
+            raise
+        raise ClientError(str(exc)) from None
+    return HttpClient
+
+
 def _sender(args: argparse.Namespace, robot: str, on_result: Any) -> Any:
     floor = _floor(args)
     if args.to.startswith(("http://", "https://")):
-        from .http import HttpClient
-
+        HttpClient = _http_client()
         return HttpClient(args.to, timeout=args.timeout, on_result=on_result, robot=robot, **floor)
     if args.to != "zenoh":
         raise ValueError(f"--to: expected zenoh or http://HOST:PORT, got {args.to!r}")
@@ -306,8 +325,7 @@ def _send(args: argparse.Namespace) -> int:
         return _fail("send", str(exc))
     status = Status(sender.stats, sys.stderr, json_out=sys.stdout if args.json else None)
     stats_holder["status"] = status
-    live = not args.source.startswith("replay:") and ":" not in args.source
-    min_gap = 1.0 / args.fps if (args.fps and live) else 0.0
+    min_gap = 1.0 / args.fps if (args.fps and source.live) else 0.0
     try:
         with sender, source:
             if args.wait > 0 and not sender.wait_for_service(args.wait):
@@ -342,7 +360,7 @@ def _send(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     except ClientError as exc:
-        status.finish()
+        status.finish(failed=True)
         return _fail("send", str(exc))
     status.finish()
     return 0
@@ -456,8 +474,7 @@ def _open_service(args: argparse.Namespace, floor: dict[str, Any]) -> tuple[Any,
         zenoh_only = _zenoh_flags_given(args)
         if zenoh_only:
             raise ValueError(f"{', '.join(zenoh_only)}: only with --to zenoh")
-        from .http import HttpClient
-
+        HttpClient = _http_client()
         return HttpClient(to, timeout=args.timeout, **floor), {}
     if to != "zenoh":
         raise ValueError(f"--to: expected http://HOST:PORT or zenoh, got {to!r}")

@@ -31,8 +31,17 @@ from types import TracebackType
 from typing import Any
 from urllib.parse import quote
 
-import httpx
 import numpy as np
+
+try:
+    import httpx
+except ModuleNotFoundError as exc:  # a robot-side install without the [http] extra
+    if exc.name != "httpx":
+        raise
+    raise ModuleNotFoundError(
+        'the HTTP sender (client.http) needs httpx, which is not installed: pip install "fcm-people[http]"',
+        name="httpx",
+    ) from None
 
 from ._pending import SenderStats
 from .capture.base import CapturedFrame
