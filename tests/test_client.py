@@ -185,10 +185,10 @@ def test_the_client_imports_and_replays_without_optional_packages() -> None:
     assert child.returncode == 0, child.stderr
     lines = dict(line.split(" | ", 1) for line in child.stdout.splitlines() if " | " in line)
     assert "pip install pyrealsense2" in lines["realsense"]
-    assert "pip install pyk4a-bundle" in lines["k4a"]
+    assert 'pip install "fcm-people[k4a]"' in lines["k4a"]
     assert "libfreenect2" in lines["kinect2"]
     assert "libfreenect-dev" in lines["kinect1"]
-    assert "libopenni2-0" in lines["openni"]
+    assert "apt-get install libopenni2-dev" in lines["openni"]
     assert "full package" in lines["pcd"]
     assert child.stdout.rstrip().endswith("OK")
     assert "Traceback" not in child.stderr
