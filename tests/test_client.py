@@ -189,7 +189,7 @@ def test_the_client_imports_and_replays_without_optional_packages() -> None:
     assert "libfreenect2" in lines["kinect2"]
     assert "libfreenect-dev" in lines["kinect1"]
     assert "apt-get install libopenni2-dev" in lines["openni"]
-    assert "full package" in lines["pcd"]
+    assert "pip install pypcd4" in lines["pcd"]
     assert child.stdout.rstrip().endswith("OK")
     assert "Traceback" not in child.stderr
 

@@ -192,7 +192,7 @@ class ImagePairSource(BaseSource):
 
 
 class PcdSource(BaseSource):
-    """Replay organized PCD files (one file or a directory), with the service's reader.
+    """Replay organized PCD files (one file or a directory), with :mod:`client.capture.pcd`.
 
     Intrinsics are estimated from each cloud unless given.  Frame ids are the file names.
     """
@@ -218,22 +218,19 @@ class PcdSource(BaseSource):
         self.path, self.loop = Path(path), loop
         self.pacer = Pacer(fps=fps) if fps else None
         self.files: list[Path] = []
-        self._io: Any = None
-        self._frame_cls: Any = None
+        self._pcd: Any = None
         self._next = 0
         self._pass = 0
 
     def _open(self) -> None:
         try:
-            from service.core import frame as core_frame
-            from service.core import io as core_io
+            from . import pcd  # pypcd4 is imported only when PCD files are replayed
         except ImportError as exc:
             raise CaptureError(
-                f"replay: PCD files are read by the service's reader, which is not installed here ({exc})",
-                "install the full package (pip install fcm-people), or convert the PCD to depth/colour "
-                "PNGs with ../shared/data/tools/pcd_to_png.py and replay those",
+                f"replay: PCD files are read with pypcd4, which is not installed here ({exc})",
+                'pip install pypcd4 (or the whole package: pip install "fcm-people")',
             ) from None
-        self._io, self._frame_cls = core_io, core_frame
+        self._pcd = pcd
         if self.path.is_dir():
             self.files = sorted(self.path.glob("*.pcd"))
         elif self.path.is_file():
@@ -248,16 +245,22 @@ class PcdSource(BaseSource):
             self._next, self._pass = 0, self._pass + 1
         path = self.files[self._next]
         self._next += 1
-        given = None if self.intrinsics is None else self._frame_cls.Intrinsics(*self.intrinsics)
+        pcd = self._pcd
         try:
-            frame = self._io.frame_from_pcd(path, intrinsics=given, frame_id=path.name)
-        except self._frame_cls.FrameError as exc:
+            cloud = pcd.read_pcd(path)
+            intrinsics = self.intrinsics
+            if intrinsics is None:
+                try:
+                    intrinsics = pcd.estimate_intrinsics(cloud.points)
+                except pcd.PcdError as exc:
+                    raise pcd.PcdError(f"{path}: {exc}") from None
+        except pcd.PcdError as exc:
             raise CaptureError(f"replay: {exc}") from None
         if self.pacer is not None:
             self.pacer.wait(None)
         return CapturedFrame(
-            depth=np.ascontiguousarray(frame.depth, dtype=np.uint16),
-            intrinsics=CameraIntrinsics(*frame.intrinsics.as_tuple()),
-            color=frame.color,
+            depth=np.ascontiguousarray(cloud.depth, dtype=np.uint16),
+            intrinsics=CameraIntrinsics(*intrinsics),
+            color=cloud.color,
             frame_id=path.name if not self._pass else f"{path.name}@{self._pass}",
         )
