@@ -22,7 +22,7 @@ Prints figures only; never asserts.  The target is ready within 3 s, median.
 ``--with-target`` serves a copy of the shipped models with one target profile (trained here
 from the shipped generic negatives' histograms, no frame needed): a detector with targets
 builds the colour table before it is ready (``Detector``), one without builds it in the
-background (``service.processes.warm_colour_table``).
+background (``service.pipeline.warm_colour_table``).
 
 Zenoh runs in peer mode, as ``fcm-people serve`` does by default, with scouting off (a
 configuration file written to a temporary folder): on a shared machine multicast scouting

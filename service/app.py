@@ -5,7 +5,7 @@
 1. loads the detector once (``load_detector``, with every target profile of
    ``<models>/targets/``; a bad model file stops the start-up with the model's own message),
    builds its colour table in the background when no target needed it already
-   (``service.processes.warm_colour_table``: 0.9 s that readiness no longer waits for;
+   (``service.pipeline.warm_colour_table``: 0.9 s that readiness no longer waits for;
    detection without targets never reads it, an early enrolment waits for it), and
    the target registry (``service.targets.TargetRegistry``), which replaces ``state.detector``
    (and the Zenoh front end's) each time a target is enrolled or deleted and holds the recently
@@ -50,7 +50,7 @@ from service.api.state import ServiceState
 from service.core.detector import Detector
 from service.memory import freeze_startup_objects, keep_freed_heap
 from service.metrics import ServiceMetrics
-from service.processes import warm_colour_table
+from service.pipeline import warm_colour_table
 from service.settings import Settings
 
 __all__ = ["JsonFormatter", "configure_logging", "create_app", "run"]

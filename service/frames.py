@@ -49,7 +49,8 @@ def frame_from_wire(data: bytes, *, max_bytes: int, max_pixels: int) -> Frame:
     FrameTooLarge
         Past ``max_bytes`` or ``max_pixels``.
     FrameError
-        For any other malformed frame (``WireError`` messages are kept as they are).
+        For any other malformed frame (``WireError`` messages are kept as they are), with
+        ``frame_id`` set once the header decoded.
     """
     try:
         wire = decode_frame(data, max_bytes=max_bytes, max_pixels=max_pixels)
@@ -57,7 +58,11 @@ def frame_from_wire(data: bytes, *, max_bytes: int, max_pixels: int) -> Frame:
         raise FrameTooLarge(str(exc)) from None
     except WireError as exc:
         raise FrameError(str(exc)) from None
-    return wire_to_frame(wire)
+    try:
+        return wire_to_frame(wire)
+    except FrameError as exc:
+        exc.frame_id = wire.frame_id  # type: ignore[attr-defined]
+        raise
 
 
 def frame_to_wire(frame: Frame) -> bytes:

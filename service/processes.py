@@ -1,4 +1,4 @@
-"""Detection in worker processes, and the one seam every detection path goes through.
+"""Detection in worker processes: a pool that runs :mod:`service.pipeline` in other interpreters.
 
 Why processes
 -------------
@@ -13,19 +13,6 @@ Zenoh stay as they are; each takes an idle worker, sends it the task and waits f
 (waiting on a pipe releases the GIL), so at most one task is in flight per process and the
 existing bounds (threads, ``max_inflight``, latest-frame-wins slots, the query backlog) still
 hold.
-
-The seam
---------
-:func:`run_detection` is what ``POST /v1/detect``, the Zenoh frame workers and the Zenoh
-queryable call.  It takes the frame as wire bytes (or, for multipart uploads, a function that
-builds the ``Frame``), detects it in this thread (``processes is None``: the threaded path) or
-in a worker process, keeps it among the recent frames (:mod:`service.recent`) when it has a
-frame id, and returns an :class:`Outcome`: the result already encoded as JSON
-(``detection_to_json``, the text of ``client.wire.encode_result(detection_to_dict(...))``),
-the detector's timings, the decode time and the overlay PNG when asked for.  Both paths give
-the same bytes except the timings.  Bad frames raise :class:`~service.frames.FrameTooLarge` or
-:class:`~service.core.frame.FrameError` (with ``frame_id`` set when the frame id was known), in
-both paths.
 
 The protocol (no pickle)
 ------------------------
@@ -69,18 +56,15 @@ exit on their own when the parent's end of the pipe closes.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
-import math
 import multiprocessing
 import os
 import queue
 import signal
 import threading
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -88,133 +72,23 @@ from typing import Any
 import numpy as np
 
 from client import wire
-from service.core.floor_fit import FloorFit
 from service.core.frame import FloorPlane, Frame, FrameError
-from service.floor_tracker import FloorTracker
-from service.frames import FrameTooLarge, wire_to_frame
+from service.frames import FrameTooLarge, frame_from_wire
 from service.memory import freeze_startup_objects, keep_freed_heap
-from service.recent import CachedDomain, CachedFrame, RecentFrames
+from service.pipeline import FEATURE_DTYPE, Outcome, detect_frame, warm_colour_table
+from service.recent import CachedDomain, CachedFrame
 
 __all__ = [
     "DetectionProcesses",
-    "Outcome",
     "WorkerFailed",
-    "decode_wire",
-    "run_detection",
-    "warm_colour_table",
+    "cached_entry",
 ]
 
 log = logging.getLogger(__name__)
 
-_HIST_DTYPE = np.float64
-
 
 class WorkerFailed(RuntimeError):
     """A worker process died, timed out or raised: the task gets an ``internal`` error."""
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """One detected frame, whatever path it took."""
-
-    result: bytes  # detection_to_json(detection)
-    timings: dict[str, float]  # the detector's (with total_ms), as in the result
-    decode_ms: float
-    frame_id: str
-    n_domains: int  # gated domains in the result
-    png: bytes | None = None  # the overlay, when asked for
-    floor: tuple[tuple[float, float, float, float] | None, str] | None = None  # (plane, source) removed
-
-
-# --------------------------------------------------------------------------------------------
-# the seam
-# --------------------------------------------------------------------------------------------
-
-
-def decode_wire(data: bytes, *, max_bytes: int, max_pixels: int) -> Frame:
-    """Wire bytes -> validated ``Frame``; ``FrameTooLarge`` / ``FrameError`` as
-    :func:`service.frames.frame_from_wire`, with ``frame_id`` set once the header decoded."""
-    try:
-        decoded = wire.decode_frame(data, max_bytes=max_bytes, max_pixels=max_pixels)
-    except wire.WireTooLarge as exc:
-        raise FrameTooLarge(str(exc)) from None
-    except wire.WireError as exc:
-        raise FrameError(str(exc)) from None
-    try:
-        return wire_to_frame(decoded)
-    except FrameError as exc:
-        exc.frame_id = decoded.frame_id  # type: ignore[attr-defined]
-        raise
-
-
-def run_detection(
-    source: bytes | Callable[[], Frame],
-    robot: str,
-    *,
-    detector: Any,
-    recent: RecentFrames | None,
-    processes: DetectionProcesses | None,
-    max_bytes: int,
-    max_pixels: int,
-    overlay: bool = False,
-    floors: FloorTracker | None = None,
-) -> Outcome:
-    """Detect one frame (wire bytes, or a function building the ``Frame``) for ``robot``.
-
-    Runs in the caller's thread (``processes is None``) or in a worker process; keeps the frame
-    in ``recent`` when it has a frame id.  With ``floors``, a frame that comes without a floor is
-    fitted near the robot's tracked floor (the prior of ``fit_floor``), and the floor the frame
-    used is folded into the robot's track.  See the module docstring.
-    """
-    now = time.monotonic()
-    floor_prior = None if floors is None else floors.prior(robot, now)
-    if processes is not None:
-        if isinstance(source, bytes | bytearray | memoryview):
-            data, decode_ms, limit = bytes(source), 0.0, max_bytes
-        else:  # an upload, checked as decoded images: its wire copy is internal, bounded by pixels
-            start = time.perf_counter()
-            frame = source()
-            decode_ms = (time.perf_counter() - start) * 1000.0
-            data, limit = _frame_wire(frame), wire.frame_bytes_bound(max_pixels)
-        outcome, cached = processes.detect(
-            data, keep=recent is not None, overlay=overlay, max_bytes=limit, floor_prior=floor_prior
-        )
-        if cached is not None and recent is not None:
-            recent.put(_cached_entry(robot, cached))
-        if decode_ms:
-            outcome = dataclasses.replace(outcome, decode_ms=outcome.decode_ms + decode_ms)
-    else:
-        start = time.perf_counter()
-        if isinstance(source, bytes | bytearray | memoryview):
-            frame = decode_wire(bytes(source), max_bytes=max_bytes, max_pixels=max_pixels)
-        else:
-            frame = source()
-        decode_ms = (time.perf_counter() - start) * 1000.0
-        try:
-            if recent is not None and frame.frame_id:
-                analysis = detector.detect_kept(frame, floor_prior=floor_prior)
-                recent.keep(robot, frame, analysis)
-                detection = analysis.detection
-            else:
-                detection = detector.detect(frame, floor_prior=floor_prior)
-        except FrameError as exc:
-            exc.frame_id = frame.frame_id  # type: ignore[attr-defined]
-            raise
-        outcome = _outcome(detection, frame, decode_ms, overlay)
-    if floors is not None and outcome.floor is not None:
-        plane, used = outcome.floor
-        fit = FloorFit(None if plane is None else FloorPlane(*plane), used, 0, math.nan, "detected")  # type: ignore[arg-type]
-        floors.update(robot, fit, now)
-    return outcome
-
-
-def _frame_wire(frame: Frame) -> bytes:
-    from service.frames import frame_to_wire
-
-    try:
-        return frame_to_wire(frame)
-    except wire.WireError as exc:  # a value the wire format cannot carry (checked on upload too)
-        raise FrameError(str(exc)) from None
 
 
 def _model_json(model: Any) -> dict[str, Any]:
@@ -223,47 +97,6 @@ def _model_json(model: Any) -> dict[str, Any]:
     data["centres"] = model.centres.tolist()  # floats' repr round-trips exactly (the file rounds)
     data["provenance"] = {}
     return data
-
-
-def _outcome(detection: Any, frame: Frame, decode_ms: float, overlay: bool) -> Outcome:
-    from service.core.results import detection_to_json
-
-    png = _overlay_png(detection, frame) if overlay else None
-    floor = None if detection.floor is None else (detection.floor.plane, detection.floor.source)
-    return Outcome(
-        detection_to_json(detection),
-        dict(detection.timings),
-        decode_ms,
-        detection.frame_id,
-        len(detection.domains),
-        png,
-        floor,
-    )
-
-
-def _overlay_png(detection: Any, frame: Frame) -> bytes:
-    import cv2
-
-    from service.core.overlay import draw_overlay
-
-    ok, encoded = cv2.imencode(".png", draw_overlay(detection, frame.depth, frame.color)[:, :, ::-1])
-    if not ok:
-        raise RuntimeError("OpenCV could not encode the overlay PNG")
-    return bytes(encoded.tobytes())
-
-
-def _cached_entry(robot: str, cached: Mapping[str, Any]) -> CachedFrame:
-    domains = tuple(
-        CachedDomain(
-            float(d["human"]),
-            bool(d["is_human"]),
-            int(d["pixel_count"]),
-            None if d["histogram"] is None else np.asarray(d["histogram"], dtype=_HIST_DTYPE),
-            part_features=None if d.get("parts") is None else np.asarray(d["parts"], dtype=_HIST_DTYPE),
-        )
-        for d in cached["domains"]
-    )
-    return CachedFrame(robot, str(cached["frame_id"]), bool(cached["has_colour"]), domains)
 
 
 # --------------------------------------------------------------------------------------------
@@ -284,30 +117,19 @@ def _load(models_dir: str | None, mode: str) -> Any:
     return detector
 
 
-def warm_colour_table(detector: Any) -> threading.Thread:
-    """Build ``detector``'s colour table (``Detector.colour_lut``: 0.9 s of one core, 13.6 MB,
-    one per process) in a daemon thread, so that readiness does not wait for it; returns the
-    thread.
-
-    A detector with targets already has its table (it is built with the detector).  Without
-    targets, detection never reads it; enrolment (and, in a detection process, the histograms
-    kept for enrolment by reference) does, and a caller that comes while it is being built
-    waits for it (``service.core.detector.colour_lut`` builds it once per process, under a
-    lock).  Measured with ``bench/bench_startup.py``: this takes the build off the 3 s start-up
-    budget (see ``service/app.py``).  A failed build is logged and left to the first use."""
-
-    def build() -> None:
-        start = time.perf_counter()
-        try:
-            detector.colour_lut  # noqa: B018
-        except Exception:
-            log.exception("building the colour table failed; it will be built at its first use")
-            return
-        log.debug("colour table ready after %.0f ms", (time.perf_counter() - start) * 1000.0)
-
-    thread = threading.Thread(target=build, name="fcm-colour-table", daemon=True)
-    thread.start()
-    return thread
+def cached_entry(robot: str, cached: Mapping[str, Any]) -> CachedFrame:
+    """The recent-frames entry of a worker's ``cached`` reply (:meth:`_WorkerState._cached`)."""
+    domains = tuple(
+        CachedDomain(
+            float(d["human"]),
+            bool(d["is_human"]),
+            int(d["pixel_count"]),
+            None if d["histogram"] is None else np.asarray(d["histogram"], dtype=FEATURE_DTYPE),
+            part_features=None if d.get("parts") is None else np.asarray(d["parts"], dtype=FEATURE_DTYPE),
+        )
+        for d in cached["domains"]
+    )
+    return CachedFrame(robot, str(cached["frame_id"]), bool(cached["has_colour"]), domains)
 
 
 class _WorkerState:
@@ -329,23 +151,19 @@ class _WorkerState:
         if header.get("targets") is not None:
             self.set_targets(header["targets"])
         start = time.perf_counter()
-        frame = decode_wire(data, max_bytes=int(header["max_bytes"]), max_pixels=max_pixels)
+        frame = frame_from_wire(data, max_bytes=int(header["max_bytes"]), max_pixels=max_pixels)
         decode_ms = (time.perf_counter() - start) * 1000.0
         detector = self.detector
-        keep = bool(header["keep"]) and bool(frame.frame_id)
         prior = None if header.get("floor_prior") is None else FloorPlane(*header["floor_prior"])
-        cached = None
-        try:
-            if keep:
-                analysis = detector.detect_kept(frame, floor_prior=prior)
-                detection = analysis.detection
-                cached = self._cached(detector, frame, analysis)
-            else:
-                detection = detector.detect(frame, floor_prior=prior)
-        except FrameError as exc:
-            exc.frame_id = frame.frame_id  # type: ignore[attr-defined]
-            raise
-        outcome = _outcome(detection, frame, decode_ms, bool(header["overlay"]))
+        outcome, analysis = detect_frame(
+            detector,
+            frame,
+            keep=bool(header["keep"]),
+            overlay=bool(header["overlay"]),
+            decode_ms=decode_ms,
+            floor_prior=prior,
+        )
+        cached = None if analysis is None else self._cached(detector, frame, analysis)
         reply = {
             "status": "ok",
             "timings": outcome.timings,
@@ -375,13 +193,13 @@ class _WorkerState:
                     if parts is None:
                         crop = colour[y0 : y1 + 1, x0 : x1 + 1]
                         parts = detector.domain_part_features(crop, analysis.part_labels[i])
-                    parts = [float(v) for v in np.asarray(parts, dtype=_HIST_DTYPE)]
+                    parts = [float(v) for v in np.asarray(parts, dtype=FEATURE_DTYPE)]
                 else:
                     histogram = analysis.histograms[i] if analysis.histograms else None
                     if histogram is None:
                         pixels = colour[y0 : y1 + 1, x0 : x1 + 1][analysis.masks[i]]
                         histogram = detector.colour_histogram(pixels)
-                    histogram = [float(v) for v in np.asarray(histogram, dtype=_HIST_DTYPE)]
+                    histogram = [float(v) for v in np.asarray(histogram, dtype=FEATURE_DTYPE)]
             domains.append(
                 {
                     "human": domain.human,

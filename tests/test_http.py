@@ -258,7 +258,7 @@ _DEPTH_BYTES = DEPTH.read_bytes()
             {"intrinsics": "525,525,320"},
             400,
             "bad_frame",
-            "expected 4 comma-separated numbers",
+            "expected 4 or 9 numbers",
         ),
         ({"depth": ("d.png", _DEPTH_BYTES)}, {"intrinsics": "a,b,c,d"}, 400, "bad_frame", "intrinsics"),
         ({"depth": ("d.png", _DEPTH_BYTES)}, {"intrinsics": "0,525,320,240"}, 400, "bad_frame", "positive"),

@@ -2,7 +2,7 @@
 
 One real service for the whole module (uvicorn in a thread, Zenoh in peer mode on loopback,
 two detection processes spawned once), with a robot's Zenoh session beside it.  The results
-are compared with the threaded path (:func:`service.processes.run_detection` without
+are compared with the threaded path (:func:`service.pipeline.run_detection` without
 processes, with the service's current detector): the same JSON except the timings.  The last
 tests kill workers and finally stop the service.
 """
@@ -31,7 +31,7 @@ from service.app import create_app
 from service.core.frame import Frame, FrameError
 from service.core.io import frame_from_pcd
 from service.frames import frame_from_upload, frame_to_wire
-from service.processes import run_detection
+from service.pipeline import run_detection
 from service.recent import RecentFrames
 from service.settings import Settings
 from service.targets import pennfudan_person_pixels

@@ -7,7 +7,7 @@ Order of work, so that nothing unbounded happens before a check:
    beyond ``max_inflight``);
 3. the body, refused from its ``Content-Length`` or while streaming past ``max_body_bytes`` (413),
    or when it does not arrive within ``body_timeout_s`` (408);
-4. in a worker thread (:func:`service.processes.run_detection`, which hands the frame to a
+4. in a worker thread (:func:`service.pipeline.run_detection`, which hands the frame to a
    detection process when ``detect_processes`` > 0; a process that dies answers 500
    ``internal``): decoding (400 ``bad_frame``, 413 past ``max_frame_pixels``), detection,
    and the overlay PNG when asked for.  A frame with a frame id (the ``frame_id`` field, or the
@@ -31,7 +31,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from service.core.frame import Frame, FrameError
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.frames import frame_from_upload
-from service.processes import run_detection
+from service.pipeline import run_detection
 from service.recent import RecentFrames
 
 from .deps import ReadyDetector, State

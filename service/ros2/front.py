@@ -14,7 +14,7 @@ For every robot (:mod:`service.ros2.config`) the front end, on the service's own
    target membership) and that is logged once, until colour comes back;
 4. hands the pair to the robot's latest-frame-wins slot (:class:`service.zenoh_front.
    LatestFrameSlots`: one pending frame per robot, older ones dropped and counted); worker
-   threads detect it through :func:`service.processes.run_detection` (the seam HTTP and
+   threads detect it through :func:`service.pipeline.run_detection` (the seam HTTP and
    Zenoh use: the same detector, detection processes, recent frames and floor tracking);
 5. publishes a ``vision_msgs/msg/Detection2DArray`` and a ``fcm_people_msgs/msg/
    PersonDomainArray`` (:mod:`service.ros2.messages`) on the robot's output topics, with the
@@ -56,7 +56,7 @@ from client.ros_images import (
 )
 from service.core.frame import FloorPlane, Frame, FrameError, Intrinsics
 from service.errors import fault_of
-from service.processes import run_detection
+from service.pipeline import run_detection
 from service.ros2 import keys
 from service.ros2.config import Ros2Options, Ros2Robot
 from service.ros2.messages import (

@@ -18,7 +18,7 @@ from client.zenoh_sender import zenoh_config  # one config builder for robots an
 from service.core.detector import Detector
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.floor_tracker import FloorTracker
-from service.processes import run_detection
+from service.pipeline import run_detection
 
 from .options import WILDCARD_CHARS, ZenohOptions
 from .replies import JSON, drop, error_payload, reply_err
@@ -365,7 +365,7 @@ class ZenohFront:
         The timings are the detector's (as in the result) plus ``decode_ms`` for the metrics.
         A frame with a frame id is kept among the registry's recent frames under ``robot``; a
         frame without a floor is fitted near the robot's tracked floor (``self.floors``).
-        Detection goes through :func:`service.processes.run_detection` (in this thread, or in
+        Detection goes through :func:`service.pipeline.run_detection` (in this thread, or in
         a detection process when the front end was given ``processes``).
         """
         try:
