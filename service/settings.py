@@ -112,6 +112,16 @@ class Settings(BaseSettings):
         64 * MIB, ge=64 * 1024, le=16 * 1024 * MIB, description="bytes all robots' kept frames may take"
     )
 
+    # live view (/view/)
+    view_max_robots: int = Field(32, ge=1, le=1024, description="robots the live view shows at most")
+    view_fps: float = Field(
+        10.0, gt=0, le=60, description="live view frames per second and robot at most, while watched"
+    )
+    view_preview_px: int = Field(
+        480, ge=64, le=4096, description="longest side of the live view's frame previews, pixels"
+    )
+    view_max_viewers: int = Field(16, ge=1, le=256, description="live view pages connected at once")
+
     # logs
     log_level: LogLevel = "INFO"
     log_format: LogFormat = Field("text", description="text, or json (one object per line)")

@@ -273,6 +273,8 @@ async def detect(
         log.info("detect refused: %s %s", fault.status, fault.message, extra={"code": fault.code})
         raise
     metrics.result_published(ROBOT, {**outcome.timings, "decode_ms": outcome.decode_ms})
+    if state.live is not None:  # the live view's board: stores references, never waits
+        state.live.offer(ROBOT, source, outcome.result)
     log.debug(
         "detect %s: %d domains in %.1f ms",
         outcome.frame_id,

@@ -31,6 +31,7 @@ class ServiceState:
     zenoh: Any = None  # service.zenoh_front.ZenohFront when enabled and started
     targets: Any = None  # service.targets.TargetRegistry: swaps ``detector`` on enrolment
     processes: Any = None  # service.processes.DetectionProcesses when detect_processes > 0
+    live: Any = None  # service.live.LiveBoard: each robot's latest frame for the live view
     not_ready_reason: str = "models are loading"
 
     def readiness(self) -> str | None:

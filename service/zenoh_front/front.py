@@ -89,6 +89,8 @@ class ZenohFront:
     processes : service.processes.DetectionProcesses, optional
         Detect in these worker processes (started before the session is opened) instead of
         in the worker threads; the threads then only wait for them.
+    live : service.live.LiveBoard, optional
+        Handed every published result with its frame, for the live view (never waits).
 
     Use ``start()`` then ``close()`` (or ``with ZenohFront(...) as front:``).
     """
@@ -102,8 +104,10 @@ class ZenohFront:
         targets: Any = None,
         processes: Any = None,
         floors: FloorTracker | None = None,
+        live: Any = None,
     ) -> None:
         self.detector = detector
+        self.live = live
         self.processes = processes  # service.processes.DetectionProcesses, or None: detect here
         self.options = ZenohOptions.from_settings(settings)
         # each robot's floor, fitted frame by frame, smoothed: the prior of its next frame's fit
@@ -353,6 +357,9 @@ class ZenohFront:
             self._count("results_published")
             if self.metrics is not None:
                 self.metrics.result_published(robot, {**timings, "zenoh_wait_ms": waited_ms})
+            if self.live is not None:
+                latency_ms = (time.perf_counter() - received.received) * 1000.0
+                self.live.offer(robot, received.payload, result, latency_ms=latency_ms)
 
     def _detect(self, data: bytes, robot: str) -> tuple[bytes, dict[str, float]]:
         """Wire bytes -> encoded result and the stage timings; raises :class:`ServiceFault`.
@@ -474,7 +481,8 @@ class ZenohFront:
                     f"frame of {len(payload)} bytes exceeds the limit of "
                     f"{self.options.max_frame_bytes} bytes",
                 )
-            result, timings = self._detect(payload.to_bytes(), robot)
+            data = payload.to_bytes()
+            result, timings = self._detect(data, robot)
         except ServiceFault as rejected:
             self._count_error(robot, rejected.code)
             log.warning(
@@ -490,6 +498,8 @@ class ZenohFront:
         self._count("queries_answered")
         if self.metrics is not None:
             self.metrics.result_published(robot, timings)
+        if self.live is not None:
+            self.live.offer(robot, data, result)
 
     def _fail_pending_queries(self) -> None:
         while True:
