@@ -14,8 +14,10 @@
 2. with ``detect_processes`` > 0, spawns the detection processes
    (``service.processes.DetectionProcesses``, each loading its own detector; a registry
    listener bumps their target-set version after each enrolment), before any Zenoh session,
-3. starts the Zenoh front end (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is
-   off: it is imported only then, so an HTTP-only service never imports zenoh,
+3. builds the live board (``service.live.LiveBoard``: each robot's latest frame and result,
+   fed by both front ends, read by the live view ``/view/``) and starts the Zenoh front end
+   (``service.zenoh_front.ZenohFront``) unless ``zenoh_enabled`` is off: it is imported only
+   then, so an HTTP-only service never imports zenoh,
 4. when the app owns its process (``run``), moves the objects of start-up out of the garbage
    collector's way (``service.memory.freeze_startup_objects``),
 5. on shutdown closes the Zenoh front end (before anything else, so no callback runs on a
@@ -40,11 +42,12 @@ from typing import Any
 
 from fastapi import FastAPI
 
-from service.api import ROUTERS
+from service.api import ROUTERS, view
 from service.api.errors import install_handlers
 from service.api.pool import DetectionPool
 from service.api.state import ServiceState
 from service.core.detector import Detector
+from service.live import LiveBoard
 from service.memory import freeze_startup_objects, keep_freed_heap
 from service.metrics import ServiceMetrics
 from service.processes import warm_colour_table
@@ -129,7 +132,12 @@ def _start_zenoh(state: ServiceState) -> Any:
         ) from None
     assert state.detector is not None
     front = ZenohFront(
-        state.detector, state.settings, state.metrics, targets=state.targets, processes=state.processes
+        state.detector,
+        state.settings,
+        state.metrics,
+        targets=state.targets,
+        processes=state.processes,
+        live=state.live,
     )
     front.start()
     return front
@@ -151,6 +159,13 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         state.processes.targets_changed(detector)  # the workers take exactly the parent's targets
         state.targets.add_listener(state.processes.targets_changed)
     state.pool = DetectionPool(settings.workers, settings.max_inflight)
+    state.live = LiveBoard(
+        max_robots=settings.view_max_robots,
+        fps=settings.view_fps,
+        preview_px=settings.view_preview_px,
+        max_viewers=settings.view_max_viewers,
+        metrics=state.metrics,
+    )
     log.info(
         "models loaded in %.0f ms (mode %s, targets: %s)",
         (time.perf_counter() - start) * 1000.0,
@@ -171,6 +186,9 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
             state.zenoh = None
         pool, state.pool, state.detector, state.targets = state.pool, None, None, None
         processes, state.processes = state.processes, None
+        live, state.live = state.live, None
+        if live is not None:
+            live.close()
         if processes is not None:  # first, so that a thread waiting on a worker is answered
             await asyncio.to_thread(processes.close)
         if pool is not None:
@@ -192,12 +210,15 @@ def create_app(
         version=_version(),
         summary="People, and one target person, in RGB-D frames (FCM on Fourier descriptors and colour)",
         lifespan=lifespan,
+        docs_url=None,  # served from local assets by service.api.view (no CDN)
+        redoc_url=None,
     )
     app.state.service = ServiceState(settings=settings, metrics=metrics or ServiceMetrics())
     app.state.owns_process = owns_process
     install_handlers(app)
     for router in ROUTERS:
         app.include_router(router)
+    view.install(app)
     return app
 
 
