@@ -95,14 +95,17 @@ def free_port(host: str = HOST) -> int:
 
 
 class ThreadServer:
-    """uvicorn serving ``app`` on 127.0.0.1 in a daemon thread; a context manager."""
+    """uvicorn serving ``app`` on 127.0.0.1 in a daemon thread; a context manager.
 
-    def __init__(self, app: Any, *, start_timeout: float = 60.0, **config: Any) -> None:
+    ``port`` 0 (default) takes a free port; a given one (a restart on the same address) is
+    bound with ``SO_REUSEADDR``."""
+
+    def __init__(self, app: Any, *, start_timeout: float = 60.0, port: int = 0, **config: Any) -> None:
         self.app = app
         self.start_timeout = start_timeout
         self.config = {"log_level": "warning", "lifespan": "on", "log_config": None, **config}
         self.server: uvicorn.Server | None = None
-        self.port = 0
+        self.port = port
         self._thread: threading.Thread | None = None
         self._sock: socket.socket | None = None
         self.error: BaseException | None = None
@@ -114,7 +117,7 @@ class ThreadServer:
     def __enter__(self) -> ThreadServer:
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        sock.bind((HOST, 0))
+        sock.bind((HOST, self.port))
         self._sock, self.port = sock, int(sock.getsockname()[1])
         self.server = uvicorn.Server(uvicorn.Config(self.app, **self.config))
         self._thread = threading.Thread(target=self._run, args=(sock,), name="uvicorn", daemon=True)
