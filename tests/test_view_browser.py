@@ -18,8 +18,7 @@ import os
 import shutil
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +26,9 @@ import numpy as np
 import pytest
 import zenoh
 from servers import ThreadServer, copy_models, free_port, peer_settings
+from view_frames import human_contour, painted, person_point
 
-from client import wire
 from service.app import create_app
-from service.core.frame import Frame
-from service.core.io import frame_from_pcd
-from service.core.loading import load_detector
 from service.zenoh_front import zenoh_config
 
 pytestmark = pytest.mark.browser
@@ -52,7 +48,6 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
-NAVY = (30, 45, 120)
 ROBOT = "r1"
 WAIT_MS = 15_000
 
@@ -101,9 +96,9 @@ class Watched:
         self.page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
 
 
-@pytest.fixture()
-def watched(browser: Any) -> Iterator[Watched]:
-    context = browser.new_context(viewport={"width": 1280, "height": 900})
+@pytest.fixture(params=["light"])
+def watched(browser: Any, request: pytest.FixtureRequest) -> Iterator[Watched]:
+    context = browser.new_context(viewport={"width": 1280, "height": 900}, color_scheme=request.param)
     page = context.new_page()
     seen = Watched(page)
 
@@ -128,45 +123,6 @@ def watched(browser: Any) -> Iterator[Watched]:
 # --------------------------------------------------------------------------------------------
 # the frames and the robot
 # --------------------------------------------------------------------------------------------
-
-
-@lru_cache(maxsize=1)
-def _person() -> tuple[Frame, np.ndarray, tuple[int, int, int, int]]:
-    """person.pcd's frame, its person's mask and box."""
-    frame = frame_from_pcd(FIXTURES / "person.pcd")
-    analysis = load_detector(REPO / "models").analyse(frame)
-    (human,) = [d for d in analysis.detection.domains if d.is_human]
-    x0, y0, x1, y1 = human.box
-    mask = np.zeros(frame.shape, bool)
-    mask[y0 : y1 + 1, x0 : x1 + 1] = analysis.masks[human.id]
-    return frame, mask, human.box
-
-
-def painted(frame_id: str, seed: int = 0) -> bytes:
-    """The wire bytes of person.pcd with the person painted a noisy navy, the rest grey."""
-    frame, mask, _ = _person()
-    rng = np.random.default_rng(seed)
-    colour = np.full((*frame.shape, 3), 60, np.uint8)
-    noise = rng.integers(-12, 13, (int(mask.sum()), 3))
-    colour[mask] = np.clip(np.array(NAVY) + noise, 0, 255).astype(np.uint8)
-    frame = replace(frame, color=colour)
-    return wire.encode_frame(
-        frame.depth,
-        intrinsics=frame.intrinsics,
-        color=frame.color,
-        floor_plane=frame.floor,
-        frame_id=frame_id,
-    )
-
-
-def person_point() -> tuple[float, float]:
-    """A pixel inside the person's upper body (frame coordinates): the mask pixel nearest the
-    middle of the box's upper third."""
-    _, mask, (x0, y0, x1, y1) = _person()
-    ys, xs = np.nonzero(mask)
-    cx, cy = (x0 + x1) / 2, y0 + (y1 - y0) / 3
-    i = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))
-    return float(xs[i]), float(ys[i])
 
 
 class Robot:
@@ -261,12 +217,6 @@ def contour_colours(page: Any, contour: np.ndarray, robot: str = ROBOT) -> list[
 
 def near(colour: tuple[int, int, int], expected: tuple[int, int, int], tolerance: int = 30) -> bool:
     return all(abs(a - b) <= tolerance for a, b in zip(colour, expected, strict=True))
-
-
-def human_contour() -> np.ndarray:
-    frame, _, _ = _person()
-    (human,) = [d for d in load_detector(REPO / "models").detect(frame).domains if d.is_human]
-    return human.contour
 
 
 def click_frame(page: Any, x: float, y: float, robot: str = ROBOT) -> None:
@@ -397,6 +347,7 @@ def test_keyboard_only_enrol_and_delete(service: Service, watched: Watched) -> N
     watched.clean()
 
 
+@pytest.mark.parametrize("watched", ["dark"], indirect=True)  # and its screenshots show the dark theme
 def test_the_page_keeps_working_after_the_service_restarts(service: Service, watched: Watched) -> None:
     page = watched.page
     with service.serve():

@@ -225,6 +225,7 @@
         noteMatches(message);
         if (style) draw(view);
         renderDomains(view);
+        renderTargetsSeen();
       }
     } finally {
       view.decoding = false;
