@@ -50,6 +50,7 @@ def test_every_operation_is_documented(schema: dict[str, Any]) -> None:
         "/v1/detect",
         "/v1/targets",
         "/v1/targets/{name}",
+        "/view/hold",
     }
 
 
@@ -98,7 +99,7 @@ CHECKS = [
 def test_schemathesis_finds_no_server_error_and_no_schema_violation(server: ThreadServer) -> None:
     api = schemathesis.openapi.from_url(f"{server.url}/openapi.json")
     operations = [result.ok() for result in api.get_all_operations()]
-    assert len(operations) == 9
+    assert len(operations) == 10
     for operation in operations:
         examples = 30 if operation.method.upper() == "POST" else 5
 
