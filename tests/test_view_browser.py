@@ -319,10 +319,19 @@ def test_keyboard_only_enrol_and_delete(service: Service, watched: Watched) -> N
             page.locator(".settings summary").click()
             assert page.get_by_label("API token").get_attribute("type") == "password"
             for role, name in [
-                ("button", "Pause"),
+                ("button", "Pause r1"),
                 ("img", "Latest frame of r1: 1 domain, 1 person, no target match"),
             ]:
                 assert page.get_by_role(role, name=name).count() == 1, (role, name)
+            # Pause holds the frame shown (to click someone at leisure); resuming shows the newest
+            pause = page.get_by_role("button", name="Pause r1")
+            pause.press("Enter")
+            assert pause.get_attribute("aria-pressed") == "true"
+            robot.put(painted("k1", seed=1))
+            time.sleep(0.5)  # a frame shows in ~0.1 s when not paused
+            assert page.locator(card()).get_attribute("data-frame-id") == "k0"
+            pause.press("Space")
+            wait_frame(page, "k1")
             enrol = page.get_by_role("button", name="Enrol as a target")
             for _ in range(40):  # Tab until the person's button has the focus
                 page.keyboard.press("Tab")

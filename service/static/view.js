@@ -40,7 +40,7 @@
   function setConnection(state, text) {
     const el = $("connection");
     el.dataset.state = state;
-    el.textContent = text;
+    if (el.textContent !== text) el.textContent = text; // a status region: announce changes only
   }
 
   // -- HTTP -----------------------------------------------------------------------------------
@@ -182,12 +182,12 @@
       paused: false,
     };
     view.canvas.setAttribute("aria-label", `Latest frame of ${name}: none yet`);
+    view.pause.setAttribute("aria-label", `Pause ${name}`);
     view.list.setAttribute("aria-label", `Domains in the latest frame of ${name}`);
     view.canvas.addEventListener("click", (event) => onCanvasClick(view, event));
     view.pause.addEventListener("click", () => {
       view.paused = !view.paused;
-      view.pause.setAttribute("aria-pressed", String(view.paused));
-      view.pause.textContent = view.paused ? "Resume" : "Pause";
+      view.pause.setAttribute("aria-pressed", String(view.paused)); // pressed: paused
       if (!view.paused && view.incoming) decodeLoop(view);
     });
     robots.set(name, view);
