@@ -85,20 +85,19 @@ class GatedBoard(LiveBoard):
 def test_offer_never_waits_and_keeps_one_pending_frame_per_robot(result: bytes) -> None:
     board = GatedBoard(max_robots=4)  # the renderer is stuck until the gate opens
     data = painted("x")
+    results = [_result_for(result, f"f{i}") for i in range(2000)]
     try:
         start = time.perf_counter()
-        for i in range(2000):
-            board.offer(f"r{i % 3}", data, _result_for(result, f"f{i}"))
-        per_offer_ms = (time.perf_counter() - start) / 2000 * 1000
-        assert per_offer_ms < 1.0, per_offer_ms  # a lock and a few assignments
+        for i, text in enumerate(results):
+            board.offer(f"r{i % 3}", data, text)
+        per_offer_ms = (time.perf_counter() - start) / len(results) * 1000
+        assert per_offer_ms < 0.2, per_offer_ms  # a lock and a few assignments (~0.005 ms)
         assert board.stats()["pending"] <= 3
         board.gate.set()
-        _wait(lambda: {s.robot for s in board.snapshots()} == {"r0", "r1", "r2"})
-        _wait(lambda: board.stats()["pending"] == 0)
-        # latest wins: at most the frame taken before the gate opened, then the newest
-        newest = {s.robot: s.frame_id for s in board.snapshots()}
-        assert newest == {"r0": "f1998", "r1": "f1999", "r2": "f1997"}
-        assert len(board.rendered) <= 6
+        # latest wins: the frame taken before the gate opened, then each robot's newest
+        newest = {"r0": "f1998", "r1": "f1999", "r2": "f1997"}
+        _wait(lambda: {s.robot: s.frame_id for s in board.snapshots()} == newest)
+        assert len(board.rendered) <= 6 and board.stats()["pending"] == 0
     finally:
         board.close()
 
@@ -132,6 +131,20 @@ def test_rendering_rate_is_bounded_per_robot(result: bytes) -> None:
                 time.sleep(0.002)
             elapsed = time.monotonic() - start
         assert 1 <= len(rendered) <= elapsed * 5 + 2, len(rendered)
+    finally:
+        board.close()
+
+
+def test_nobody_watching_renders_once_a_second(result: bytes) -> None:
+    board = GatedBoard()
+    board.gate.set()
+    try:
+        start = time.monotonic()
+        while time.monotonic() - start < 1.5:
+            board.offer("r", painted("x"), result)
+            time.sleep(0.002)
+        assert 1 <= len(board.rendered) <= 2, board.rendered
+        assert board.stats()["pending"] <= 1
     finally:
         board.close()
 

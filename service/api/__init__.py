@@ -4,7 +4,8 @@
 (``/v1/detect``) and ``targets`` (``/v1/targets``: enrol, list, delete target persons); ``deps``
 holds the ``Annotated[..., Depends(...)]`` aliases, ``errors`` the one
 error shape every 4xx/5xx uses, ``schemas`` the response models, ``frames`` the request decoding
-and ``pool`` the bounded detection thread pool.
+and ``pool`` the bounded detection thread pool.  ``view`` (the live view ``/view/`` and the
+offline ``/docs``) is installed by ``create_app`` with its static files.
 """
 
 from __future__ import annotations
