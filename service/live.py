@@ -15,7 +15,8 @@ robot's recent frame at once); what arrives in between replaces the pending fram
 
 Bounds
 ------
-At most ``max_robots`` robots (later robots are not shown; ``refused`` counts their results);
+At most ``max_robots`` robots (a new robot takes the place of one silent for five minutes, else
+it is not shown and ``refused`` counts its results);
 per robot one pending frame (a reference to what the front end already held, released when
 rendered, at the latest after a second) and one snapshot (the JPEG in base64 and the result,
 some tens of kB); per robot ``_RATE_WINDOW`` arrival times.  At most ``max_viewers`` viewers
@@ -61,6 +62,7 @@ _RATE_SPAN_S = 5.0  # the rate is over the arrivals of the last seconds
 _IDLE_INTERVAL_S = 1.0  # a robot is rendered at most this often while nobody watches
 _STATUS_CACHE_S = 0.5
 _JPEG_QUALITY = 80
+_FORGET_S = 300.0  # a robot silent this long gives its place to a new one when the board is full
 _MAX_HELD = 16  # frames held for an enrolment being named (hold)
 _HELD_S = 600.0
 
@@ -162,7 +164,7 @@ class LiveBoard:
                 return
             slot = self._robots.get(robot)
             if slot is None:
-                if len(self._robots) >= self.max_robots:
+                if len(self._robots) >= self.max_robots and not self._forget_one(wall):
                     self.refused += 1
                     return
                 slot = self._robots[robot] = _Robot(robot)
@@ -176,6 +178,14 @@ class LiveBoard:
                 self._thread = threading.Thread(target=self._render_loop, name="live-render", daemon=True)
                 self._thread.start()
             self._cond.notify_all()
+
+    def _forget_one(self, wall: float) -> bool:
+        """Drop the robot silent longest, if it has been for ``_FORGET_S``; under the lock."""
+        oldest = min(self._robots.values(), key=lambda r: r.last_seen or 0.0)
+        if wall - (oldest.last_seen or 0.0) < _FORGET_S:
+            return False
+        del self._robots[oldest.name]
+        return True
 
     # -- the viewers' side ---------------------------------------------------------------------
 

@@ -120,6 +120,19 @@ def test_robots_are_capped_and_previews_are_bounded(result: bytes) -> None:
         board.close()
 
 
+def test_a_new_robot_takes_the_place_of_one_long_silent(result: bytes) -> None:
+    board = LiveBoard(max_robots=1)
+    try:
+        board.offer("old", painted("x"), result)
+        board.offer("new", painted("x"), result)
+        assert board.refused == 1
+        board._robots["old"].last_seen = time.time() - 301  # five minutes of silence
+        board.offer("new", painted("x"), result)
+        assert [row["robot"] for row in board.status()] == ["new"]
+    finally:
+        board.close()
+
+
 def test_rendering_rate_is_bounded_per_robot(result: bytes) -> None:
     board = LiveBoard(fps=5)
     rendered: list[int] = []
