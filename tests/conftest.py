@@ -1,9 +1,10 @@
 """Shared fixtures.  Tests that need the real data in ``../shared/data`` are marked
 ``shared_data`` and skip cleanly when it is absent (set ``FCM_PEOPLE_DATA`` to point elsewhere).
 
-Every test session gets a state directory of its own (``FCM_PEOPLE_STATE_DIR``, inherited by the
-services and commands the tests start), so that no test reads or writes the user's enrolled
-targets."""
+Every test module, and within it every test, gets a state directory of its own
+(``FCM_PEOPLE_STATE_DIR``, inherited by the services and commands the tests start): services
+started for a module share the module's, a service or command started in a test gets the
+test's, and no test reads or writes the user's enrolled targets or another test's."""
 
 from __future__ import annotations
 
@@ -16,8 +17,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="session", autouse=True)
-def session_state_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+@pytest.fixture(scope="module", autouse=True)
+def module_state_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     state = tmp_path_factory.mktemp("state")
     before = os.environ.get("FCM_PEOPLE_STATE_DIR")
     os.environ["FCM_PEOPLE_STATE_DIR"] = str(state)
@@ -26,6 +27,13 @@ def session_state_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path
         os.environ.pop("FCM_PEOPLE_STATE_DIR", None)
     else:
         os.environ["FCM_PEOPLE_STATE_DIR"] = before
+
+
+@pytest.fixture(autouse=True)
+def test_state_dir(module_state_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    state = tmp_path / "state"
+    monkeypatch.setenv("FCM_PEOPLE_STATE_DIR", str(state))
+    return state
 
 
 def shared_data_root() -> Path | None:

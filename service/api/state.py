@@ -32,6 +32,7 @@ class ServiceState:
     targets: Any = None  # service.targets.TargetRegistry: swaps ``detector`` on enrolment
     processes: Any = None  # service.processes.DetectionProcesses when detect_processes > 0
     ros2: Any = None  # service.ros2.Ros2Front when ROS 2 robots are configured
+    live: Any = None  # service.live.LiveBoard: each robot's latest frame for the live view
     not_ready_reason: str = "models are loading"
 
     def readiness(self) -> str | None:
