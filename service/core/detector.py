@@ -17,6 +17,7 @@ half-changed target set.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -29,7 +30,7 @@ import numpy as np
 from .candidates import person_candidates
 from .colour import build_membership_lut, domain_colour_histogram, fuzzy_colour_histogram
 from .config import DetectorConfig
-from .contour import outer_contour
+from .contour import ContourError, outer_contour
 from .features import domain_shape_features, domains_shape_features
 from .floor_fit import FloorFit, fit_floor
 from .frame import FloorPlane, Frame, FrameError
@@ -110,6 +111,39 @@ class Segmentation:
             float(self.stats.height_max[index]),
             config,
         )
+
+
+def _shape_features(seg: Segmentation, config: DetectorConfig) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """The descriptors and masks of every gated domain of ``seg`` (``domains_shape_features``)."""
+    stats = seg.stats
+    return domains_shape_features(
+        seg.labelling.labels,
+        seg.height,
+        [seg.box(int(i)) for i in seg.gated],
+        stats.domain[seg.gated],
+        stats.height_min[seg.gated],
+        stats.height_max[seg.gated],
+        config,
+    )
+
+
+def _without_empty_upper_halves(seg: Segmentation, config: DetectorConfig) -> Segmentation:
+    """``seg`` with the gated domains that have no upper half set aside.
+
+    A domain's upper half is empty only where its heights are too coarse to split at its
+    mid-height (float32 heights far from the camera, under extreme intrinsics or floors): it has
+    no shape to describe, so it is set aside as the person checks set domains aside, and the
+    frame's other domains are detected as usual.
+    """
+    empty = {}
+    for index in seg.gated.tolist():
+        one = dataclasses.replace(seg, gated=np.array([index], dtype=seg.gated.dtype))
+        try:
+            _shape_features(one, config)
+        except ContourError as exc:
+            empty[int(index)] = f"no shape: {exc}"
+    gated = seg.gated[~np.isin(seg.gated, list(empty))]
+    return dataclasses.replace(seg, gated=gated, set_aside=MappingProxyType({**seg.set_aside, **empty}))
 
 
 def _stopwatch(timings: dict[str, float]) -> Callable[[str], None]:
@@ -297,18 +331,14 @@ class Detector:
         seg = segment_frame(frame, config, timings, floor_prior=floor_prior)
         lap = _stopwatch(timings)
 
+        try:
+            features, masks = _shape_features(seg, config)
+        except ContourError:
+            seg = _without_empty_upper_halves(seg, config)
+            features, masks = _shape_features(seg, config)
         indices = [int(i) for i in seg.gated]
         boxes = [seg.box(i) for i in indices]
         stats = seg.stats
-        features, masks = domains_shape_features(
-            seg.labelling.labels,
-            seg.height,
-            boxes,
-            stats.domain[seg.gated],
-            stats.height_min[seg.gated],
-            stats.height_max[seg.gated],
-            config,
-        )
         lap("descriptors_ms")
         human = self.shape_model.membership(features) if indices else np.zeros(0)
         is_human = human >= self.shape_model.threshold

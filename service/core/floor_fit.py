@@ -619,6 +619,9 @@ def _smallest_eigenvector(
 
 # The narrowest inlier band of the least-squares passes, metres.
 _MIN_BAND = 0.010
+# the largest bounding box, in cells, that _covered_area counts with the compiled pass (one byte
+# per cell); beyond it, and beyond 4 cells per point, it sorts the points' cells instead
+_MAX_GRID_CELLS = 1 << 24
 
 
 def _least_squares(
@@ -672,6 +675,15 @@ def _covered_area(xyz: np.ndarray, normal: tuple[float, float, float], cell: flo
     across = ((1.0 - a * a) / norm, -a * b / norm, -a * c / norm)
     along = (b * across[2] - c * across[1], c * across[0] - a * across[2], a * across[1] - b * across[0])
     scaled = np.array([across, along], dtype=np.float32) / np.float32(cell) @ xyz
+    low, high = scaled.min(axis=1), scaled.max(axis=1)
+    if not (np.isfinite(low).all() and np.isfinite(high).all()):
+        return 0.0  # coordinates past float32: no area can be measured (refused intrinsics, mostly)
+    cells = (np.floor(high) - np.floor(low) + 1.0).prod()
+    if cells > max(_MAX_GRID_CELLS, 4 * scaled.shape[1]):
+        # points spread over a vast plane (a degenerate camera model): the compiled pass would
+        # allocate one byte per cell of their bounding box; count the distinct cells by sorting
+        pairs = np.floor(np.clip(scaled, -(2.0**62), 2.0**62)).astype(np.int64)
+        return float(np.unique(pairs, axis=1).shape[1]) * cell * cell
     # the distinct floor(scaled) pairs, counted in one compiled pass
     return float(_floor.occupied_cells(scaled)) * cell * cell
 

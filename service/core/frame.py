@@ -20,6 +20,17 @@ import numpy as np
 
 __all__ = ["FloorPlane", "Frame", "FrameError", "Intrinsics", "parse_floats"]
 
+# Ranges outside which the pipeline's float32 arithmetic would overflow or lose its meaning
+# (back-projection divides by fx, fy; heights are d * 1000 mm in float32).  Real cameras and
+# robots sit far inside them.
+MIN_FOCAL_PX = 1e-3
+MAX_FOCAL_PX = 1e12
+MAX_PRINCIPAL_PX = 1e9
+MAX_FLOOR_DISTANCE_M = 1000.0
+# the floor's normal must not be the camera's x axis: the width across the view is measured
+# along the x axis projected onto the floor (service.core.floor.floor_axes), which vanishes
+MIN_ACROSS = 1e-6
+
 
 class FrameError(ValueError):
     """A frame, or one of its parts, is not what the pipeline expects."""
@@ -54,6 +65,16 @@ class Intrinsics:
             raise FrameError(f"intrinsics must be finite numbers, got {values}")
         if self.fx <= 0 or self.fy <= 0:
             raise FrameError(f"intrinsics: fx and fy must be positive, got fx={self.fx}, fy={self.fy}")
+        if not (MIN_FOCAL_PX <= self.fx <= MAX_FOCAL_PX and MIN_FOCAL_PX <= self.fy <= MAX_FOCAL_PX):
+            raise FrameError(
+                f"intrinsics: fx and fy must lie in [{MIN_FOCAL_PX:g}, {MAX_FOCAL_PX:g}] pixels, "
+                f"got fx={self.fx}, fy={self.fy}"
+            )
+        if abs(self.cx) > MAX_PRINCIPAL_PX or abs(self.cy) > MAX_PRINCIPAL_PX:
+            raise FrameError(
+                f"intrinsics: cx and cy must lie within +-{MAX_PRINCIPAL_PX:g} pixels, "
+                f"got cx={self.cx}, cy={self.cy}"
+            )
 
     @classmethod
     def parse(cls, text: str) -> Intrinsics:
@@ -81,19 +102,31 @@ class FloorPlane:
         values = (self.a, self.b, self.c, self.d)
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
             raise FrameError(f"floor plane must be four finite numbers, got {values}")
-        norm = math.sqrt(self.a**2 + self.b**2 + self.c**2)
-        if norm < 1e-9:
+        # scaled by the largest |coefficient| first, so that no square overflows (1e200 ** 2)
+        # nor vanishes (1e-200 ** 2)
+        largest = max(abs(self.a), abs(self.b), abs(self.c))
+        if largest < 1e-300:
             raise FrameError(f"floor plane normal (a, b, c) must not be zero, got {values}")
-        if abs(self.d) < 1e-9:
+        a, b, c = self.a / largest, self.b / largest, self.c / largest
+        norm = math.sqrt(a * a + b * b + c * c)
+        a, b, c, d = a / norm, b / norm, c / norm, self.d / largest / norm
+        if not 1e-9 <= abs(d) <= MAX_FLOOR_DISTANCE_M:
+            what = "passes through the camera" if abs(d) < 1e-9 else "is too far from the camera"
             raise FrameError(
-                "floor plane passes through the camera (d = 0); the camera must be above the floor"
+                f"floor plane {what}: d / |(a, b, c)| = {d:g} m, expected a camera height "
+                f"between 1e-9 and {MAX_FLOOR_DISTANCE_M:g} m above the floor (d = 0: the plane "
+                f"passes through the camera), got {values}"
             )
-        sign = 1.0 if self.d > 0 else -1.0
-        scale = sign / norm
-        object.__setattr__(self, "a", self.a * scale)
-        object.__setattr__(self, "b", self.b * scale)
-        object.__setattr__(self, "c", self.c * scale)
-        object.__setattr__(self, "d", self.d * scale)
+        if math.hypot(b, c) < MIN_ACROSS:
+            raise FrameError(
+                "floor plane normal (a, b, c) is the camera's x axis (the camera rolled by 90 "
+                f"degrees): the width across the view is undefined, got {values}"
+            )
+        sign = 1.0 if d > 0 else -1.0
+        object.__setattr__(self, "a", a * sign)
+        object.__setattr__(self, "b", b * sign)
+        object.__setattr__(self, "c", c * sign)
+        object.__setattr__(self, "d", d * sign)
 
     @classmethod
     def parse(cls, text: str) -> FloorPlane:
@@ -112,8 +145,11 @@ class FloorPlane:
         for name, value in (("sensor height", height_m), ("pitch", pitch_deg), ("roll", roll_deg)):
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise FrameError(f"{name} must be a finite number, got {value!r}")
-        if height_m <= 0:
-            raise FrameError(f"sensor height must be positive (metres above the floor), got {height_m}")
+        if not 0 < height_m <= MAX_FLOOR_DISTANCE_M:
+            raise FrameError(
+                f"sensor height must be positive and at most {MAX_FLOOR_DISTANCE_M:g} "
+                f"(metres above the floor), got {height_m}"
+            )
         if abs(pitch_deg) >= 90 or abs(roll_deg) >= 90:
             raise FrameError(
                 f"pitch and roll must lie in (-90, 90) degrees, got pitch={pitch_deg}, roll={roll_deg}"
