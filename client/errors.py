@@ -50,6 +50,8 @@ class ErrorCode(StrEnum):
 
     BAD_FRAME = "bad_frame"  # undecodable wire bytes, an invalid frame or form field value
     BAD_REQUEST = "bad_request"  # a malformed request around the frame (form, header, key)
+    UNAUTHORIZED = "unauthorized"  # no API token where one is needed
+    FORBIDDEN = "forbidden"  # a wrong API token, or target changes closed without a token
     PAYLOAD_TOO_LARGE = "payload_too_large"  # the body or frame exceeds a limit
     UNSUPPORTED_MEDIA_TYPE = "unsupported_media_type"
     VALIDATION_ERROR = "validation_error"  # an invalid query parameter
@@ -83,6 +85,8 @@ _HTTP_STATUS: dict[ErrorCode, int] = {
     ErrorCode.BAD_FRAME: 400,
     ErrorCode.BAD_REQUEST: 400,
     ErrorCode.BAD_NAME: 400,
+    ErrorCode.UNAUTHORIZED: 401,
+    ErrorCode.FORBIDDEN: 403,
     ErrorCode.NOT_FOUND: 404,
     ErrorCode.METHOD_NOT_ALLOWED: 405,
     ErrorCode.REQUEST_TIMEOUT: 408,

@@ -35,6 +35,7 @@ import httpx
 import numpy as np
 
 from ._pending import SenderStats
+from .auth import auth_headers
 from .capture.base import CapturedFrame
 from .capture.png import encode_png
 from .enrolment import EnrolExample, Example, Reference, check_target_name, enrol_examples, reference_body
@@ -73,6 +74,10 @@ class HttpClient:
         Called with every result of :meth:`send` / :meth:`stream`.
     transport : httpx.BaseTransport, optional
         httpx's transport (tests).
+    token : str, optional
+        The service's API token, sent as ``Authorization: Bearer <token>`` (needed to enrol and
+        delete targets, and to detect when the service says so); default: the environment
+        variable ``FCM_PEOPLE_API_TOKEN`` when set.
     """
 
     def __init__(
@@ -90,6 +95,7 @@ class HttpClient:
         transport: httpx.BaseTransport | None = None,
         headers: dict[str, str] | None = None,
         robot: str = "http",
+        token: str | None = None,
     ) -> None:
         if retries < 0:
             raise ValueError(f"retries must be >= 0, got {retries}")
@@ -108,7 +114,7 @@ class HttpClient:
                 base_url=self.base_url,
                 timeout=httpx.Timeout(timeout, connect=connect_timeout),
                 transport=transport,
-                headers=headers,
+                headers={**auth_headers(token), **(headers or {})},
             )
         except httpx.InvalidURL as exc:
             raise ValueError(f"{base_url!r} is not a service URL like http://HOST:PORT ({exc})") from None

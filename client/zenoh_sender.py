@@ -42,6 +42,7 @@ from typing import Any
 
 from . import wire
 from ._pending import PendingFrames, ResultQueue, SenderStats
+from .auth import attachment
 from .capture.base import CapturedFrame
 from .enrolment import Example, Reference, check_target_name, encode_enrolment, enrol_examples, reference_body
 from .errors import ClientError, ConnectionFailed, DetectError, DetectTimeout, service_error
@@ -117,6 +118,10 @@ class ZenohSender:
         Bounds of the pending map (frames waiting for their results).
     max_queued : int
         Bound of the queue behind :meth:`results` (oldest results dropped beyond it).
+    token : str, optional
+        The service's API token, sent as the attachment ``Bearer <token>`` of target queries
+        (and of frames and detect queries, which need it when the service says so); default:
+        ``$FCM_PEOPLE_API_TOKEN`` when set.
     """
 
     def __init__(
@@ -137,6 +142,7 @@ class ZenohSender:
         max_pending: int = 64,
         pending_ttl_s: float = 10.0,
         max_queued: int = 64,
+        token: str | None = None,
     ) -> None:
         if not robot or _WILDCARDS & set(robot):
             raise ValueError(f"robot id must be one key chunk without '/' or wildcards, got {robot!r}")
@@ -166,6 +172,7 @@ class ZenohSender:
         self._zenoh: Any = None
         self._seq = itertools.count(1)
         self._lock = threading.Lock()
+        self._attachment = attachment(token)
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -248,7 +255,7 @@ class ZenohSender:
         payload, fid = self._payload(frame, frame_id)
         self.pending.add(fid)
         try:
-            self._publisher.put(payload)
+            self._publisher.put(payload, attachment=self._attachment)
         except self._zenoh.ZError as exc:
             raise ConnectionFailed(f"zenoh: publishing frame {fid!r} failed ({exc})") from None
         self.stats.sent += 1
@@ -278,7 +285,7 @@ class ZenohSender:
         payload, fid = self._payload(frame, None)
         self.pending.add(fid)
         entry = self.pending.waiter(fid)
-        self._publisher.put(payload)
+        self._publisher.put(payload, attachment=self._attachment)
         self.stats.sent += 1
         assert entry is not None
         if not entry.event.wait(timeout):
@@ -302,7 +309,11 @@ class ZenohSender:
         payload, fid = self._payload(frame, frame_id)
         start = time.perf_counter()
         try:
-            replies = list(self._session.get(self.detect_key, payload=payload, timeout=timeout))
+            replies = list(
+                self._session.get(
+                    self.detect_key, payload=payload, attachment=self._attachment, timeout=timeout
+                )
+            )
         except self._zenoh.ZError as exc:
             raise ConnectionFailed(f"zenoh: query for frame {fid!r} failed ({exc})") from None
         latency = (time.perf_counter() - start) * 1000.0
@@ -410,7 +421,9 @@ class ZenohSender:
         self.open()
         start = time.perf_counter()
         try:
-            replies = list(self._session.get(key, payload=payload, timeout=timeout))
+            replies = list(
+                self._session.get(key, payload=payload, attachment=self._attachment, timeout=timeout)
+            )
         except self._zenoh.ZError as exc:
             raise ConnectionFailed(f"zenoh: query {key} failed ({exc})") from None
         latency = (time.perf_counter() - start) * 1000.0

@@ -41,9 +41,11 @@ from typing import Any
 from fastapi import FastAPI
 
 from service.api import ROUTERS
+from service.api.bodies import BodyReads, CloseUnreadBodies
 from service.api.errors import install_handlers
 from service.api.pool import DetectionPool
 from service.api.state import ServiceState
+from service.auth import startup_warnings
 from service.core.detector import Detector
 from service.memory import freeze_startup_objects, keep_freed_heap
 from service.metrics import ServiceMetrics
@@ -53,6 +55,8 @@ from service.settings import Settings
 __all__ = ["JsonFormatter", "configure_logging", "create_app", "run"]
 
 log = logging.getLogger("service")
+
+EXIT_BAD_MODEL = 4  # a model file cannot be used (3: uvicorn did not start for another reason)
 
 _RECORD_FIELDS = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {"message", "asctime"}
 
@@ -141,7 +145,8 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     settings = state.settings
     start = time.perf_counter()
     log.info("loading models from %s", settings.models_dir or "the shipped models/")
-    detector = await asyncio.to_thread(_load_detector, settings)
+    detector = app.state.preloaded or await asyncio.to_thread(_load_detector, settings)
+    app.state.preloaded = None
     warm_colour_table(detector)  # in the background: neither detection nor readiness waits for it
     state.targets = await asyncio.to_thread(_load_targets, settings, detector)
     state.targets.add_listener(lambda new: setattr(state, "detector", new))
@@ -151,6 +156,12 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         state.processes.targets_changed(detector)  # the workers take exactly the parent's targets
         state.targets.add_listener(state.processes.targets_changed)
     state.pool = DetectionPool(settings.workers, settings.max_inflight)
+    state.bodies = BodyReads(
+        settings.max_body_reads,
+        settings.body_buffer_bytes,
+        min_rate=settings.min_body_rate,
+        grace_s=settings.body_grace_s,
+    )
     log.info(
         "models loaded in %.0f ms (mode %s, targets: %s)",
         (time.perf_counter() - start) * 1000.0,
@@ -179,12 +190,18 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
 
 
 def create_app(
-    settings: Settings, *, metrics: ServiceMetrics | None = None, owns_process: bool = False
+    settings: Settings,
+    *,
+    metrics: ServiceMetrics | None = None,
+    owns_process: bool = False,
+    detector: Detector | None = None,
 ) -> FastAPI:
     """The FastAPI app for ``settings``; nothing is loaded until its lifespan runs.
 
     ``owns_process`` (as ``run`` does): the app is its process's only one, so once started it
-    freezes the start-up objects (``service.memory``); an app among others (tests) does not."""
+    freezes the start-up objects (``service.memory``); an app among others (tests) does not.
+    ``detector``: already loaded from ``settings`` (as ``run`` does, to report a bad model file
+    in one line); the lifespan then uses it instead of loading its own."""
     # OpenCV's own decoder limit, a backstop for TIFF/JPEG bombs (read at the first decode).
     os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(settings.max_frame_pixels))
     app = FastAPI(
@@ -195,7 +212,9 @@ def create_app(
     )
     app.state.service = ServiceState(settings=settings, metrics=metrics or ServiceMetrics())
     app.state.owns_process = owns_process
+    app.state.preloaded = detector
     install_handlers(app)
+    app.add_middleware(CloseUnreadBodies)
     for router in ROUTERS:
         app.include_router(router)
     return app
@@ -211,13 +230,23 @@ def _version() -> str:
 
 
 def run(settings: Settings) -> int:
-    """Serve until SIGINT/SIGTERM; returns the exit status."""
+    """Serve until SIGINT/SIGTERM; returns the exit status (0; ``EXIT_BAD_MODEL`` when a model
+    file cannot be used, logged as one line naming the file; 3 when uvicorn did not start)."""
     import uvicorn
 
     configure_logging(settings.log_level, settings.log_format)
     keep_freed_heap()
+    from service.core.models import ModelError
+
+    try:  # here rather than in the lifespan: a bad model file is one line, not a traceback
+        detector = _load_detector(settings)
+    except ModelError as exc:
+        log.error("cannot start: bad model: %s", exc)
+        return EXIT_BAD_MODEL
+    for warning in startup_warnings(settings):
+        log.warning("%s", warning)
     config = uvicorn.Config(
-        create_app(settings, owns_process=True),
+        create_app(settings, owns_process=True, detector=detector),
         host=settings.host,
         port=settings.port,
         log_config=None,

@@ -220,6 +220,8 @@ _SERVE_FLAGS = {
     "workers": "workers",
     "processes": "detect_processes",
     "max_inflight": "max_inflight",
+    "api_token_file": "api_token_file",
+    "token_for_detect": "token_for_detect",
     "log_level": "log_level",
     "log_format": "log_format",
 }
@@ -279,6 +281,11 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
         help="detection worker processes (0: detect in the threads; default from the settings)",
     )
     limits.add_argument("--max-inflight", type=int, help="HTTP detections admitted at once (default 8)")
+    access = serve.add_argument_group("who may change targets (the token itself: $FCM_PEOPLE_API_TOKEN)")
+    access.add_argument("--api-token-file", help="file holding the API token to enrol and delete targets")
+    access.add_argument(
+        "--token-for-detect", action="store_true", default=None, help="detection needs the token too"
+    )
     logs = serve.add_argument_group("logs")
     logs.add_argument("--log-level", help="DEBUG, INFO (default), WARNING or ERROR")
     logs.add_argument("--log-format", choices=["text", "json"], help="text (default) or json lines")

@@ -14,10 +14,10 @@ import json
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import AliasChoices, Field, field_validator, model_validator
+from pydantic import AliasChoices, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-__all__ = ["Settings", "ZenohMode"]
+__all__ = ["Settings", "ZenohMode", "is_loopback"]
 
 ZenohMode = Literal["peer", "client", "router"]
 LogLevel = Literal["DEBUG", "INFO", "WARNING", "ERROR"]
@@ -27,6 +27,26 @@ EndpointList = Annotated[list[str], NoDecode]
 MIB = 1024 * 1024
 
 DEFAULT_DETECT_PROCESSES = 0
+
+
+def is_loopback(host: str) -> bool:
+    """``host`` is a loopback address (127.0.0.0/8, ::1) or ``localhost``."""
+    import ipaddress
+
+    host = host.strip().strip("[]")
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _endpoint_loopback(endpoint: str) -> bool:
+    """A Zenoh endpoint ``proto/host:port[#...]`` on a loopback host."""
+    address = endpoint.split("/", 1)[-1].split("#", 1)[0]
+    host = address.rsplit(":", 1)[0] if ":" in address else address
+    return is_loopback(host)
 
 
 class Settings(BaseSettings):
@@ -93,6 +113,31 @@ class Settings(BaseSettings):
     max_inflight: int = Field(
         8, ge=1, le=1024, description="HTTP detections admitted at once (running + waiting); more get 503"
     )
+    # request bodies are read before a detection place is taken (service/api/bodies.py)
+    max_body_reads: int = Field(
+        64, ge=1, le=4096, description="HTTP request bodies received at once; more get 503"
+    )
+    body_buffer_bytes: int = Field(
+        128 * MIB,
+        ge=1024,
+        le=16 * 1024 * MIB,
+        description="bytes the request bodies still arriving may hold in all; more get 503",
+    )
+    min_body_rate: float = Field(
+        32 * 1024,
+        ge=0,
+        description="bytes/s a request body must arrive at on average after body_grace_s, or 408 (0: off)",
+    )
+    body_grace_s: float = Field(2.0, ge=0, le=600, description="seconds before min_body_rate applies")
+
+    # who may change targets (service/api/auth.py)
+    api_token: SecretStr | None = Field(
+        None,
+        description="token for enrolling and deleting targets (HTTP 'Authorization: Bearer', Zenoh "
+        "attachment); without one, target changes are open only where the service is loopback-only",
+    )
+    api_token_file: Path | None = Field(None, description="read api_token from this file (a secret)")
+    token_for_detect: bool = Field(False, description="detection needs the token too")
 
     # floors
     floor_tracking: bool = Field(
@@ -174,12 +219,49 @@ class Settings(BaseSettings):
             raise ValueError(f"target: model file {self.target} not found")
         if self.zenoh_config is not None and not self.zenoh_config.is_file():
             raise ValueError(f"zenoh_config: {self.zenoh_config} is not a file")
+        if self.api_token_file is not None:
+            if self.api_token is not None:
+                raise ValueError("give api_token or api_token_file, not both")
+            try:
+                token = self.api_token_file.read_text(encoding="utf-8").strip()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise ValueError(f"api_token_file: cannot read {self.api_token_file} ({exc})") from None
+            self.api_token = SecretStr(token)
+        if self.api_token is not None:
+            token = self.api_token.get_secret_value()
+            if len(token) < 16 or any(c.isspace() or not c.isprintable() for c in token):
+                raise ValueError(
+                    "api_token must be at least 16 printable characters without spaces "
+                    "(for instance: python -c 'import secrets; print(secrets.token_urlsafe(32))')"
+                )
+        if self.token_for_detect and self.api_token is None:
+            raise ValueError("token_for_detect needs api_token (or api_token_file)")
+        if self.body_buffer_bytes < self.max_body_bytes:
+            raise ValueError(
+                f"body_buffer_bytes ({self.body_buffer_bytes}) must be at least max_body_bytes "
+                f"({self.max_body_bytes}), or no largest body could be received"
+            )
         if self.max_inflight < self.workers:
             raise ValueError(
                 f"max_inflight ({self.max_inflight}) must be at least workers ({self.workers}; by "
                 "default one per detection process), or some threads never get work"
             )
         return self
+
+    @property
+    def http_loopback(self) -> bool:
+        """The HTTP server listens on a loopback address only."""
+        return is_loopback(self.host)
+
+    @property
+    def zenoh_loopback(self) -> bool:
+        """The Zenoh session listens and connects on loopback endpoints only (and was given
+        some to listen on: zenoh's default listens on every interface).  Multicast scouting, set
+        in a config file, can still connect it to peers elsewhere: give a token on shared networks."""
+        if not self.zenoh_enabled:
+            return True
+        endpoints = [*self.zenoh_listen, *self.zenoh_connect]
+        return bool(self.zenoh_listen) and all(_endpoint_loopback(e) for e in endpoints)
 
     def zenoh_json5_overrides(self) -> list[tuple[str, str]]:
         """``(key, json5 value)`` pairs to ``insert_json5`` into the Zenoh config, as zenoh's tools do.

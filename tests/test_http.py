@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,9 +18,9 @@ from servers import ServeProcess, ThreadServer
 from client.wire import encode_frame
 from service import cli
 from service.api.pool import DetectionPool
-from service.errors import ServiceFault
 from service.app import create_app
 from service.core.io import estimate_intrinsics, frame_from_pcd, read_color_image, read_depth_image, read_pcd
+from service.errors import ServiceFault
 from service.settings import Settings
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -412,33 +411,6 @@ def test_bad_overlay_parameter(client: httpx.Client) -> None:
 def test_unknown_path_and_method(client: httpx.Client) -> None:
     _error(client.get("/v2/nothing"), 404, "not_found", "not found")
     _error(client.get("/v1/detect"), 405, "method_not_allowed", "method not allowed")
-
-
-def test_stalled_body_times_out_and_busy_pool_answers_503() -> None:
-    settings = _settings(workers=1, max_inflight=1, body_timeout_s=1.5)
-    with ThreadServer(create_app(settings)) as running, httpx.Client(base_url=running.url) as c:
-        stalled = socket.create_connection(("127.0.0.1", running.port))
-        try:  # headers announce a body that never comes: this request holds the only place
-            stalled.sendall(
-                b"POST /v1/detect HTTP/1.1\r\nHost: x\r\nContent-Type: application/octet-stream\r\n"
-                b"Content-Length: 1000\r\n\r\n"
-            )
-            deadline = time.monotonic() + 5
-            while 'fcm_people_inflight{robot="http"} 1.0' not in c.get("/metrics").text:
-                assert time.monotonic() < deadline, "the stalled request never took its place"
-                time.sleep(0.01)
-            busy = _post_raw(c, _wire())
-            _error(busy, 503, "busy", "retry")
-            assert busy.headers["retry-after"] == "1"
-            stalled.settimeout(5)
-            answer = ""
-            while "request_timeout" not in answer and (chunk := stalled.recv(65536)):
-                answer += chunk.decode()
-            assert answer.startswith("HTTP/1.1 408") and "request_timeout" in answer
-        finally:
-            stalled.close()
-        assert _post_raw(c, _wire()).status_code == 200  # the place is free again
-        assert 'fcm_people_frames_dropped_total{robot="http"} 1.0' in c.get("/metrics").text
 
 
 def test_pool_bounds_places() -> None:

@@ -2,12 +2,16 @@
 
 Order of work, so that nothing unbounded happens before a check:
 
-1. the media type (415) and readiness (503);
-2. a place in the detection pool (503 + ``Retry-After`` when all are taken; nothing queues
+1. readiness (503), the API token when ``token_for_detect`` (401, 403), the media type (415);
+2. a free place in the detection pool, or 503 + ``Retry-After`` at once (nothing queues
    beyond ``max_inflight``);
-3. the body, refused from its ``Content-Length`` or while streaming past ``max_body_bytes`` (413),
-   or when it does not arrive within ``body_timeout_s`` (408);
-4. in a worker thread (:func:`service.processes.run_detection`, which hands the frame to a
+3. the body (:mod:`service.api.bodies`, without holding a detection place, so that slow
+   clients cannot starve the others): refused from its ``Content-Length`` or while streaming
+   past ``max_body_bytes`` (413), when it does not arrive within ``body_timeout_s`` or slower
+   than ``min_body_rate`` (408), or when ``max_body_reads`` bodies are already arriving (503);
+   an answer sent before the body ended closes the connection;
+4. a place in the detection pool (503 when they were taken meanwhile);
+5. in a worker thread (:func:`service.processes.run_detection`, which hands the frame to a
    detection process when ``detect_processes`` > 0; a process that dies answers 500
    ``internal``): decoding (400 ``bad_frame``, 413 past ``max_frame_pixels``), detection,
    and the overlay PNG when asked for.  A frame with a frame id (the ``frame_id`` field, or the
@@ -17,7 +21,6 @@ Order of work, so that nothing unbounded happens before a check:
 
 from __future__ import annotations
 
-import asyncio
 import functools
 import logging
 from collections.abc import Callable
@@ -34,7 +37,7 @@ from service.frames import frame_from_upload
 from service.processes import run_detection
 from service.recent import RecentFrames
 
-from .deps import ReadyDetector, State
+from .deps import DetectToken, ReadyDetector, State
 from .errors import error_responses
 from .schemas import DetectResponse
 from .state import ServiceState
@@ -115,7 +118,7 @@ _RESPONSES: dict[int | str, dict[str, Any]] = {
         "description": "The domains of the frame (JSON), or with ?overlay=png the overlay image",
         "content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
     },
-    **error_responses(400, 408, 413, 415, 422, 503),
+    **error_responses(400, 401, 403, 408, 413, 415, 422, 503),
 }
 
 
@@ -129,37 +132,6 @@ def _media_type(request: Request) -> str:
             f"(a wire frame), found {found}",
         )
     return media
-
-
-def _too_large(what: str, size: int | str, limit: int) -> ServiceFault:
-    return ServiceFault(
-        ErrorCode.PAYLOAD_TOO_LARGE, f"{what} of {size} bytes is more than the limit of {limit} bytes"
-    )
-
-
-async def _read_body(request: Request, limit: int, timeout_s: float) -> bytes:
-    declared = request.headers.get("content-length")
-    if declared is not None:
-        if not declared.strip().isdigit():
-            raise ServiceFault(
-                ErrorCode.BAD_REQUEST, f"Content-Length must be a number of bytes, got {declared!r}"
-            )
-        if int(declared) > limit:
-            raise _too_large("body", int(declared), limit)
-    chunks: list[bytes] = []
-    total = 0
-    try:
-        async with asyncio.timeout(timeout_s):
-            async for chunk in request.stream():
-                total += len(chunk)
-                if total > limit:
-                    raise _too_large("body", f"more than {limit}", limit)
-                chunks.append(chunk)
-    except TimeoutError:
-        raise ServiceFault(
-            ErrorCode.REQUEST_TIMEOUT, f"the body did not arrive within {timeout_s} s ({total} bytes read)"
-        ) from None
-    return b"".join(chunks)
 
 
 async def _read_form(request: Request, body: bytes) -> dict[str, Any]:
@@ -219,21 +191,25 @@ async def detect(
     request: Request,
     state: State,
     detector: ReadyDetector,
+    _token: DetectToken,
     overlay: Annotated[
         Literal["png"] | None, Query(description="png: answer with the overlay image instead of JSON")
     ] = None,
 ) -> Response:
-    settings, metrics, pool = state.settings, state.metrics, state.pool
-    assert pool is not None  # ReadyDetector guarantees a started service
+    settings, metrics, pool, bodies = state.settings, state.metrics, state.pool, state.bodies
+    assert pool is not None and bodies is not None  # ReadyDetector guarantees a started service
     frame_id: str | None = None
     try:
         media = _media_type(request)
         metrics.frame_received(ROBOT)
         try:
+            pool.check_free()  # refuse at once when saturated, before receiving the body
+            body = await bodies.read(
+                request, limit=settings.max_body_bytes, timeout_s=settings.body_timeout_s
+            )
             async with pool.place():
                 metrics.inflight(ROBOT, 1)
                 try:
-                    body = await _read_body(request, settings.max_body_bytes, settings.body_timeout_s)
                     source: bytes | Callable[[], Frame]
                     if media == OCTET_STREAM:
                         source = body

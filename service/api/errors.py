@@ -40,8 +40,11 @@ log = logging.getLogger("service.http")
 
 _DESCRIPTIONS = {
     400: "The frame or a form field is malformed (code bad_frame or bad_request); the message says how.",
+    401: "The API token is needed and was not sent (code unauthorized): 'Authorization: Bearer <token>'.",
+    403: "The API token is wrong, or target changes are closed: the service is reachable from the "
+    "network and has no API token (code forbidden).",
     404: "No such target (code not_found).",
-    408: "The body did not arrive within body_timeout_s.",
+    408: "The body did not arrive within body_timeout_s, or arrived slower than min_body_rate.",
     409: "The target comes from a fixed model file and cannot be changed at run time (code conflict).",
     413: "The body exceeds max_body_bytes or the frame exceeds max_frame_pixels.",
     415: "Content-Type is not one the endpoint takes (multipart/form-data, or application/octet-stream "
@@ -49,7 +52,8 @@ _DESCRIPTIONS = {
     422: "A query parameter is invalid (validation_error), an enrolment example is unusable "
     "(bad_example: empty mask, no such domain, not a human domain, no colour, mask overlapping no "
     "domain), or a referenced frame is not among the recent frames kept (unknown_frame).",
-    503: "Not ready (code not_ready), or every detection place is taken (code busy; see Retry-After).",
+    503: "Not ready (code not_ready), or every detection place or body reading place is taken "
+    "(code busy; see Retry-After).",
 }
 
 

@@ -4,7 +4,8 @@ Detection is CPU-bound numpy/OpenCV work, so it runs in worker threads, never on
 At most ``max_inflight`` jobs are admitted at once (running plus waiting for a thread); a request
 arriving when all places are taken is refused at once (:class:`~service.errors.ServiceFault`
 ``busy``, HTTP 503 with ``Retry-After``) instead of queueing without bound.  A place is taken
-*before* the request body is read, so memory is bounded by ``max_inflight * max_body_bytes`` too.
+*after* the request body is read (:mod:`service.api.bodies` bounds the bodies being received),
+so a slow client holds no place; the admitted jobs' memory is ``max_inflight * max_body_bytes``.
 """
 
 from __future__ import annotations
@@ -33,14 +34,18 @@ class DetectionPool:
         self.inflight = 0
         self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="fcm-detect")
 
-    @contextlib.asynccontextmanager
-    async def place(self) -> AsyncIterator[None]:
-        """Hold one place for the duration of the block; refuse with ``busy`` if none is free."""
+    def check_free(self) -> None:
+        """Refuse with ``busy`` if no place is free now (a place is not taken)."""
         if self.inflight >= self.max_inflight:
             raise ServiceFault(
                 ErrorCode.BUSY,
                 f"busy: {self.inflight} detections in flight (limit {self.max_inflight}); retry shortly",
             )
+
+    @contextlib.asynccontextmanager
+    async def place(self) -> AsyncIterator[None]:
+        """Hold one place for the duration of the block; refuse with ``busy`` if none is free."""
+        self.check_free()
         self.inflight += 1
         try:
             yield

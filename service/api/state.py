@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 from service.metrics import ServiceMetrics
 from service.settings import Settings
 
+from .bodies import BodyReads
 from .pool import DetectionPool
 
 if TYPE_CHECKING:
@@ -27,6 +28,7 @@ class ServiceState:
     settings: Settings
     metrics: ServiceMetrics = field(default_factory=ServiceMetrics)
     pool: DetectionPool | None = None
+    bodies: BodyReads | None = None  # the request bodies being received
     detector: Detector | None = None
     zenoh: Any = None  # service.zenoh_front.ZenohFront when enabled and started
     targets: Any = None  # service.targets.TargetRegistry: swaps ``detector`` on enrolment

@@ -49,8 +49,8 @@ from service.targets import (
     target_info,
 )
 
-from .deps import ReadyTargets, State
-from .detect import MULTIPART, _read_body
+from .deps import ReadyTargets, State, TargetToken
+from .detect import MULTIPART
 from .errors import error_responses
 from .schemas import EnrolResponse, TargetInfo, TargetsResponse
 
@@ -309,12 +309,14 @@ def _enrol_work(
     "/v1/targets/{name}",
     response_model=EnrolResponse,
     summary="Enrol (or re-enrol) a target person from examples",
-    responses=error_responses(400, 404, 408, 409, 413, 415, 422, 503),
+    responses=error_responses(400, 401, 403, 404, 408, 409, 413, 415, 422, 503),
     openapi_extra={"requestBody": _REQUEST_BODY},
 )
-async def enrol_target(name: str, request: Request, state: State, registry: ReadyTargets) -> EnrolResponse:
-    settings, metrics, pool = state.settings, state.metrics, state.pool
-    assert pool is not None
+async def enrol_target(
+    name: str, request: Request, state: State, registry: ReadyTargets, _token: TargetToken
+) -> EnrolResponse:
+    settings, metrics, pool, bodies = state.settings, state.metrics, state.pool, state.bodies
+    assert pool is not None and bodies is not None
     try:
         media = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
         if media not in (MULTIPART, JSON):
@@ -326,13 +328,13 @@ async def enrol_target(name: str, request: Request, state: State, registry: Read
             )
         try:
             check_name(name)
+            pool.check_free()
+            limit = min(settings.max_body_bytes, MAX_JSON_BYTES) if media == JSON else settings.max_body_bytes
+            body = await bodies.read(request, limit=limit, timeout_s=settings.body_timeout_s)
             async with pool.place():
                 if media == JSON:
-                    limit = min(settings.max_body_bytes, MAX_JSON_BYTES)
-                    body = await _read_body(request, limit, settings.body_timeout_s)
                     work = functools.partial(_enrol_references, registry, name, body)
                 else:
-                    body = await _read_body(request, settings.max_body_bytes, settings.body_timeout_s)
                     fields = await _read_examples(request, body)
                     work = functools.partial(_enrol_work, registry, name, fields, settings)
                 result = await pool.run(work)
@@ -376,7 +378,7 @@ async def get_target(name: str, registry: ReadyTargets) -> TargetInfo:
     "/v1/targets/{name}",
     status_code=204,
     summary="Stop searching for a target and delete its profile",
-    responses=error_responses(400, 404, 409, 422, 503),
+    responses=error_responses(400, 401, 403, 404, 409, 422, 503),
 )
-async def delete_target(name: str, registry: ReadyTargets) -> None:
+async def delete_target(name: str, registry: ReadyTargets, _token: TargetToken) -> None:
     await asyncio.to_thread(registry.delete, name)  # EnrolmentError: its code

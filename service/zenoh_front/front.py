@@ -15,6 +15,7 @@ from typing import Any, Protocol
 import zenoh
 
 from client.zenoh_sender import zenoh_config  # one config builder for robots and service
+from service.auth import check_token, token_of
 from service.core.detector import Detector
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.floor_tracker import FloorTracker
@@ -277,6 +278,17 @@ class ZenohFront:
         if self.metrics is not None:
             self.metrics.error(robot, reason)
 
+    def _check_detect_token(self, attachment: Any, robot: str) -> None:
+        """With ``token_for_detect``, refuse a frame or detect query without the API token."""
+        opts = self.options
+        if opts.token_for_detect:
+            check_token(
+                opts.api_token,
+                token_of(None if attachment is None else attachment.to_bytes()),
+                action=f"detection for robot {robot!r} over Zenoh",
+                loopback=True,
+            )
+
     # -- frames ------------------------------------------------------------------------------
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -289,6 +301,12 @@ class ZenohFront:
             self._count("frames_received")
             if self.metrics is not None:
                 self.metrics.frame_received(robot)
+            try:
+                self._check_detect_token(sample.attachment, robot)
+            except ServiceFault as refused:
+                self._count_error(robot, refused.code)
+                self._publish_error(robot, refused)
+                return
             payload = sample.payload
             if len(payload) > self.options.max_frame_bytes:
                 self._count_error(robot, "payload_too_large")
@@ -466,6 +484,7 @@ class ZenohFront:
             self.metrics.frame_received(robot)
         payload = query.payload
         try:
+            self._check_detect_token(query.attachment, robot)
             if payload is None:
                 raise ServiceFault(ErrorCode.BAD_REQUEST, "the query carries no payload: send a wire frame")
             if len(payload) > self.options.max_frame_bytes:

@@ -35,6 +35,11 @@ class ZenohOptions:
     max_frame_bytes: int = wire.DEFAULT_MAX_BYTES
     max_frame_pixels: int = wire.DEFAULT_MAX_PIXELS
     floor_tracking: bool = True  # as Settings.floor_tracking
+    # who may change targets (service.auth): the token, whether detection needs it too, and
+    # whether the session is loopback-only (without a token, the only case target changes are open)
+    api_token: str | None = field(default=None, repr=False)
+    token_for_detect: bool = False
+    loopback: bool = True
 
     def __post_init__(self) -> None:
         if self.mode is not None and self.mode not in ("peer", "client", "router"):
@@ -90,4 +95,7 @@ def _options_from_settings(settings: Any) -> ZenohOptions:
         max_frame_bytes=settings.max_body_bytes,
         max_frame_pixels=settings.max_frame_pixels,
         floor_tracking=settings.floor_tracking,
+        api_token=None if settings.api_token is None else settings.api_token.get_secret_value(),
+        token_for_detect=settings.token_for_detect,
+        loopback=settings.zenoh_loopback,
     )

@@ -3,8 +3,9 @@
 ``<prefix>/targets`` lists (as ``GET /v1/targets``), ``<prefix>/targets/<name>/enrol`` enrols
 from an enrolment payload (``client.enrolment.encode_enrolment``) or, by reference, from a JSON
 object (first non-blank byte ``{``) as ``POST /v1/targets`` takes it, and
-``<prefix>/targets/<name>/delete`` deletes.  Replies are JSON; refusals are ``reply_err`` with
-the error payload and an :class:`~client.errors.ErrorCode`.
+``<prefix>/targets/<name>/delete`` deletes.  Enrolling and deleting need the API token in the
+query's attachment, ``Bearer <token>`` (:mod:`service.auth`).  Replies are JSON; refusals are
+``reply_err`` with the error payload and an :class:`~client.errors.ErrorCode`.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 
 import zenoh
 
+from service.auth import check_token, token_of
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.frames import frame_from_wire
 from service.targets import (
@@ -88,6 +90,13 @@ class TargetQueries:
                 ErrorCode.BAD_REQUEST,
                 f"expected {opts.prefix}/targets, {opts.prefix}/targets/<name>/enrol or "
                 f".../delete, got {query.key_expr}",
+            )
+        if action in ("enrol", "delete"):
+            check_token(
+                opts.api_token,
+                token_of(None if query.attachment is None else query.attachment.to_bytes()),
+                action=f"{action} of target {name!r} over Zenoh",
+                loopback=opts.loopback,
             )
         if action == "list":
             listing = [target_info(model, fixed) for model, fixed in registry.profiles()]

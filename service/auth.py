@@ -1,0 +1,86 @@
+"""Who may change targets (and, by setting, detect): the API token.
+
+With ``api_token`` set, enrolling and deleting targets need it: over HTTP as
+``Authorization: Bearer <token>``, over Zenoh as the query's attachment ``Bearer <token>``
+(UTF-8).  With ``token_for_detect`` detection needs it too (HTTP ``/v1/detect``; Zenoh frames
+and detect queries, in their attachment).  Listing targets, health, readiness, models and metrics
+stay open.  A missing token is ``unauthorized`` (401), a wrong one ``forbidden`` (403).
+
+Without a token, target changes are open only on a front end that is loopback-only (HTTP bound
+to 127.0.0.1 / ::1; Zenoh listening and connecting on loopback endpoints only): elsewhere they
+are refused with ``forbidden``, and :func:`startup_warnings` says so when the service starts.
+Tokens are compared in constant time (``hmac.compare_digest``).
+"""
+
+from __future__ import annotations
+
+import hmac
+
+from service.errors import ErrorCode, ServiceFault
+from service.settings import Settings
+
+__all__ = ["BEARER", "check_token", "configured_token", "startup_warnings", "token_of"]
+
+BEARER = "Bearer "
+
+
+def token_of(value: str | bytes | None) -> str | None:
+    """The token of an ``Authorization`` value or a Zenoh attachment ``Bearer <token>``, None
+    without one (an empty or other value gives ``""``: presented, and wrong)."""
+    if value is None:
+        return None
+    if isinstance(value, bytes):
+        try:
+            value = value.decode("utf-8")
+        except UnicodeDecodeError:
+            return ""
+    value = value.strip()
+    if not value:
+        return None
+    if value[: len(BEARER)].lower() != BEARER.lower():
+        return ""
+    return value[len(BEARER) :].strip()
+
+
+def check_token(token: str | None, presented: str | None, *, action: str, loopback: bool) -> None:
+    """Refuse ``action`` (e.g. ``"POST /v1/targets/red"``) unless ``presented`` is ``token``.
+
+    ``token`` is the configured token (None: none); ``loopback`` says whether the front end
+    asked is loopback-only: without a token, it is the only place ``action`` is open.
+    Raises :class:`ServiceFault`.
+    """
+    if token is None:
+        if loopback:
+            return
+        raise ServiceFault(
+            ErrorCode.FORBIDDEN,
+            f"{action} is refused: the service is reachable from the network and has no API token; "
+            "start it with FCM_PEOPLE_API_TOKEN (or --api-token-file) and send the token",
+        )
+    if presented is None:
+        raise ServiceFault(ErrorCode.UNAUTHORIZED, f"{action} needs the API token ('Bearer <token>')")
+    if not hmac.compare_digest(presented.encode("utf-8", "surrogatepass"), token.encode("utf-8")):
+        raise ServiceFault(ErrorCode.FORBIDDEN, f"{action}: the API token is wrong")
+
+
+def configured_token(settings: Settings) -> str | None:
+    """The settings' API token in clear, or None."""
+    return None if settings.api_token is None else settings.api_token.get_secret_value()
+
+
+def startup_warnings(settings: Settings) -> list[str]:
+    """What an operator should know at start-up about who may change targets."""
+    if settings.api_token is not None:
+        return []
+    warnings = []
+    if not settings.http_loopback:
+        warnings.append(
+            f"HTTP listens on {settings.host} without an API token: enrolling and deleting targets "
+            "over HTTP is refused; set FCM_PEOPLE_API_TOKEN (or --api-token-file) to allow it"
+        )
+    if not settings.zenoh_loopback:
+        warnings.append(
+            "Zenoh is reachable beyond loopback without an API token: enrolling and deleting targets "
+            "over Zenoh is refused; set FCM_PEOPLE_API_TOKEN (or --api-token-file) to allow it"
+        )
+    return warnings
