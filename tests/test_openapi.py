@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -86,12 +87,51 @@ def test_metrics_is_text(schema: dict[str, Any]) -> None:
     assert "text/plain" in schema["paths"]["/metrics"]["get"]["responses"]["200"]["content"]
 
 
+# Refusals of schema-valid requests that JSON Schema cannot rule out, each for a reason it cannot
+# state: the binary parts' contents (a decodable 16-bit depth image of at least 2 x 2 pixels, a
+# colour image and masks of its size, a valid wire frame: bad_frame, payload_too_large past
+# max_frame_pixels, bad_example for a mask that marks no person), a floor plane's geometry,
+# examples whose files do not pair up, and the service's state (no such target or kept frame,
+# a fixed target).  Every other refusal of a schema-valid request fails the test.
+_CONTENT_FIELDS = ("depth", "color", "mask", "negative_depth", "negative_color", "negative_mask")
+_STATE_CODES = {"not_found", "unknown_frame", "conflict"}
+_INTEGRAL_FLOAT = re.compile(r"domain_id must be an integer, got -?[0-9]+\.0\b")
+
+
+def _refusal_the_schema_cannot_rule_out(response: Any) -> bool:
+    try:
+        error = response.json()["error"]
+    except (ValueError, KeyError, TypeError):
+        return False
+    code, message = error.get("code"), str(error.get("message", ""))
+    if code in _STATE_CODES or code == "bad_example":  # the state, or what the images show
+        return True
+    if response.request.headers.get("content-type", "").startswith("application/octet-stream"):
+        return code in ("bad_frame", "payload_too_large")  # the wire frame: binary
+    if code in ("bad_frame", "payload_too_large"):
+        return message.startswith(_CONTENT_FIELDS) or message.startswith("floor plane")
+    if code == "bad_request":
+        # examples whose files do not pair up; and JSON Schema's integers include 1.0, which
+        # the references' parser (service.targets.references) refuses as not an int
+        return "must come in" in message or bool(_INTEGRAL_FLOAT.search(message))
+    return False
+
+
+def accepts_schema_valid_data(ctx: Any, response: Any, case: schemathesis.Case) -> bool | None:
+    """schemathesis' check that schema-valid data is accepted, less the refusals above."""
+    if _refusal_the_schema_cannot_rule_out(response):
+        return None
+    return checks.positive_data_acceptance(ctx, response, case)
+
+
 CHECKS = [
     checks.not_a_server_error,
     checks.status_code_conformance,
     checks.content_type_conformance,
     checks.response_headers_conformance,
     checks.response_schema_conformance,
+    checks.unsupported_method,
+    accepts_schema_valid_data,
 ]
 
 

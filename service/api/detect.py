@@ -31,6 +31,7 @@ from fastapi.responses import Response
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from client.wire import MAX_FRAME_ID_BYTES
 from service.core.frame import Frame, FrameError
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.frames import frame_from_upload
@@ -53,9 +54,56 @@ OCTET_STREAM = "application/octet-stream"
 FILE_FIELDS = ("depth", "color")
 TEXT_FIELDS = ("intrinsics", "floor_plane", "sensor_height", "pitch", "roll", "frame_id")
 
+# What the form fields accept, as far as JSON Schema can say it: number lists by pattern
+# (decimals without exponents; fx and fy positive, at most 12 digits before the point, cx and cy
+# at most 9: inside service.core.frame's ranges), scalars by range.  What it cannot say is
+# checked by the service and answered 400 bad_frame: the images' contents (16-bit depth of at
+# least 2 x 2 pixels, colour of the same size), a floor plane's geometry (a non-zero normal that
+# is not the camera's x axis, the camera at most 1000 m above it), and that the floor is either
+# floor_plane or sensor_height.
+_DECIMAL = r"[-+]?[0-9]{1,9}(\.[0-9]*)?"
+_POSITIVE = r"\+?[1-9][0-9]{0,11}(\.[0-9]*)?"
+INTRINSICS_PATTERN = rf"^ *{_POSITIVE} *, *{_POSITIVE} *, *{_DECIMAL} *, *{_DECIMAL} *$"
+FLOOR_PLANE_PATTERN = rf"^ *{_DECIMAL} *, *{_DECIMAL} *, *{_DECIMAL} *, *{_DECIMAL} *$"
+FRAME_FIELDS_SCHEMA: dict[str, Any] = {
+    "intrinsics": {
+        "type": "string",
+        "pattern": INTRINSICS_PATTERN,
+        "description": "fx,fy,cx,cy in pixels (fx, fy in [0.001, 1e12]; |cx|, |cy| <= 1e9)",
+        "example": "525,525,320,240",
+    },
+    "floor_plane": {
+        "type": "string",
+        "pattern": FLOOR_PLANE_PATTERN,
+        "description": "a,b,c,d of the floor plane in the camera frame, metres (or sensor_height): "
+        "a non-zero normal (a, b, c), not the camera's x axis, |d| / |(a, b, c)| in (0, 1000]",
+        "example": "0,-1,0,0.74",
+    },
+    "sensor_height": {
+        "type": "number",
+        "minimum": 0.001,
+        "maximum": 1000,
+        "description": "camera height above the floor, metres (instead of floor_plane)",
+    },
+    "pitch": {
+        "type": "number",
+        "exclusiveMinimum": -90,
+        "exclusiveMaximum": 90,
+        "description": "camera pitch, degrees, down positive (with sensor_height)",
+    },
+    "roll": {
+        "type": "number",
+        "exclusiveMinimum": -90,
+        "exclusiveMaximum": 90,
+        "description": "camera roll, degrees (with sensor_height)",
+    },
+}
 _MULTIPART_SCHEMA: dict[str, Any] = {
     "type": "object",
     "required": ["depth", "intrinsics"],
+    "additionalProperties": False,
+    "dependentRequired": {"pitch": ["sensor_height"], "roll": ["sensor_height"]},
+    "not": {"required": ["floor_plane", "sensor_height"]},
     "properties": {
         "depth": {
             "type": "string",
@@ -67,26 +115,13 @@ _MULTIPART_SCHEMA: dict[str, Any] = {
             "format": "binary",
             "description": "8-bit PNG or JPEG registered to the depth image (same size); optional",
         },
-        "intrinsics": {
-            "type": "string",
-            "description": "fx,fy,cx,cy in pixels",
-            "example": "525,525,320,240",
-        },
-        "floor_plane": {
-            "type": "string",
-            "description": "a,b,c,d of the floor plane in the camera frame, metres (or sensor_height)",
-            "example": "0,-1,0,0.74",
-        },
-        "sensor_height": {"type": "number", "description": "camera height above the floor, metres"},
-        "pitch": {
-            "type": "number",
-            "description": "camera pitch, degrees, down positive (with sensor_height)",
-        },
-        "roll": {"type": "number", "description": "camera roll, degrees (with sensor_height)"},
+        **FRAME_FIELDS_SCHEMA,
         "frame_id": {
             "type": "string",
+            "maxLength": 256,
             "description": 'carried into the result; with it the frame is kept (robot "http") for '
-            "enrolment by reference, POST /v1/targets/{name} with JSON",
+            "enrolment by reference, POST /v1/targets/{name} with JSON; the service takes up to "
+            f"{MAX_FRAME_ID_BYTES} bytes of UTF-8",
         },
     },
 }

@@ -25,9 +25,9 @@ import asyncio
 import functools
 import json
 import logging
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Path, Request
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -50,7 +50,7 @@ from service.targets import (
 )
 
 from .deps import ReadyTargets, State, TargetToken
-from .detect import MULTIPART
+from .detect import FRAME_FIELDS_SCHEMA, MULTIPART
 from .errors import error_responses
 from .schemas import EnrolResponse, TargetInfo, TargetsResponse
 
@@ -68,8 +68,19 @@ FILE_FIELDS = tuple(f"{p}{k}" for p in ROLES.values() for k in ("depth", "color"
 JSON = "application/json"
 MAX_JSON_BYTES = 64 * 1024  # 32 references take about 3 kB
 
-_THRESHOLD_SCHEMA = {"type": "number", "description": f"decision threshold, default {DEFAULT_THRESHOLD}"}
-_FILE = {"type": "array", "items": {"type": "string", "format": "binary"}}
+_THRESHOLD_SCHEMA = {
+    "type": "number",
+    "minimum": 0,
+    "maximum": 1,
+    "description": f"decision threshold, default {DEFAULT_THRESHOLD}",
+}
+# positives and negatives are at most MAX_EXAMPLES in all: half each, as JSON Schema can say it
+_HALF = MAX_EXAMPLES // 2
+_FILE = {"type": "array", "items": {"type": "string", "format": "binary"}, "maxItems": _HALF}
+_DOMAIN_IDS = {"type": "array", "items": {"type": "integer", "minimum": 0}, "maxItems": _HALF}
+NAME_PATTERN = "^[a-z0-9_-]{1,64}$"
+# the pattern in the schema only: check_name answers 400 bad_name (not 422) for other names
+TargetName = Annotated[str, Path(json_schema_extra={"pattern": NAME_PATTERN}, description="[a-z0-9_-]{1,64}")]
 FRAME_REFERENCE_SCHEMA: dict[str, Any] = {
     "type": "object",
     "required": ["robot", "frame_id", "domain_id"],
@@ -77,10 +88,15 @@ FRAME_REFERENCE_SCHEMA: dict[str, Any] = {
     "properties": {
         "robot": {
             "type": "string",
+            "minLength": 1,
             "description": 'the Zenoh robot that sent the frame, or "http" for a /v1/detect call',
         },
-        "frame_id": {"type": "string", "description": "the frame id of that frame's result"},
-        "domain_id": {"type": "integer", "description": "the person's domain id in that result"},
+        "frame_id": {"type": "string", "minLength": 1, "description": "the frame id of that frame's result"},
+        "domain_id": {
+            "type": "integer",
+            "minimum": 0,
+            "description": "the person's domain id in that result",
+        },
     },
 }
 _REQUEST_BODY: dict[str, Any] = {
@@ -92,8 +108,14 @@ _REQUEST_BODY: dict[str, Any] = {
             "schema": {
                 "type": "object",
                 "required": ["depth", "color", "intrinsics"],
+                "additionalProperties": False,
+                "not": {"required": ["floor_plane", "sensor_height"]},
                 "properties": {
-                    "depth": {**_FILE, "description": "16-bit PNG/TIFF depth, mm, one per example"},
+                    "depth": {
+                        **_FILE,
+                        "minItems": 1,
+                        "description": "16-bit PNG/TIFF depth, mm, one per example",
+                    },
                     "color": {
                         **_FILE,
                         "description": "colour image registered to the depth, one per example",
@@ -103,8 +125,7 @@ _REQUEST_BODY: dict[str, Any] = {
                         "description": "PNG, same size; nonzero pixels mark the target person (or domain_id)",
                     },
                     "domain_id": {
-                        "type": "array",
-                        "items": {"type": "integer"},
+                        **_DOMAIN_IDS,
                         "description": "instead of masks: the person's domain id in /v1/detect's result",
                     },
                     "negative_depth": {
@@ -113,20 +134,13 @@ _REQUEST_BODY: dict[str, Any] = {
                     },
                     "negative_color": _FILE,
                     "negative_mask": _FILE,
-                    "negative_domain_id": {"type": "array", "items": {"type": "integer"}},
-                    "intrinsics": {
-                        "type": "string",
-                        "description": "fx,fy,cx,cy in pixels",
-                        "example": "525,525,320,240",
-                    },
-                    "floor_plane": {"type": "string", "description": "a,b,c,d, metres (as /v1/detect)"},
-                    "sensor_height": {"type": "number", "description": "metres (as /v1/detect)"},
-                    "pitch": {"type": "number", "description": "degrees, down positive"},
-                    "roll": {"type": "number", "description": "degrees"},
+                    "negative_domain_id": _DOMAIN_IDS,
+                    **FRAME_FIELDS_SCHEMA,
                     "threshold": _THRESHOLD_SCHEMA,
                     "frame_id": {
                         "type": "array",
-                        "items": {"type": "string"},
+                        "items": {"type": "string", "minLength": 1, "maxLength": 256},
+                        "maxItems": MAX_EXAMPLES,
                         "description": "one per example (positives, then negatives); default: the depth "
                         "file's name",
                     },
@@ -145,11 +159,13 @@ _REQUEST_BODY: dict[str, Any] = {
                     "examples": {
                         "type": "array",
                         "minItems": 1,
+                        "maxItems": _HALF,
                         "items": FRAME_REFERENCE_SCHEMA,
                         "description": "the target person, one human domain per example",
                     },
                     "negatives": {
                         "type": "array",
+                        "maxItems": _HALF,
                         "items": FRAME_REFERENCE_SCHEMA,
                         "description": "optional: people who are not the target; default: the other "
                         "humans of the examples' frames plus the generic negatives",
@@ -313,7 +329,7 @@ def _enrol_work(
     openapi_extra={"requestBody": _REQUEST_BODY},
 )
 async def enrol_target(
-    name: str, request: Request, state: State, registry: ReadyTargets, _token: TargetToken
+    name: TargetName, request: Request, state: State, registry: ReadyTargets, _token: TargetToken
 ) -> EnrolResponse:
     settings, metrics, pool, bodies = state.settings, state.metrics, state.pool, state.bodies
     assert pool is not None and bodies is not None
@@ -368,7 +384,7 @@ async def list_targets(registry: ReadyTargets) -> TargetsResponse:
     summary="One target and its provenance",
     responses=error_responses(400, 404, 422, 503),
 )
-async def get_target(name: str, registry: ReadyTargets) -> TargetInfo:
+async def get_target(name: TargetName, registry: ReadyTargets) -> TargetInfo:
     check_name(name)  # an EnrolmentError is answered with its code (service.api.errors)
     model = registry.get(name)
     return _info(model, name in registry.fixed)
@@ -380,5 +396,5 @@ async def get_target(name: str, registry: ReadyTargets) -> TargetInfo:
     summary="Stop searching for a target and delete its profile",
     responses=error_responses(400, 401, 403, 404, 409, 422, 503),
 )
-async def delete_target(name: str, registry: ReadyTargets, _token: TargetToken) -> None:
+async def delete_target(name: TargetName, registry: ReadyTargets, _token: TargetToken) -> None:
     await asyncio.to_thread(registry.delete, name)  # EnrolmentError: its code
