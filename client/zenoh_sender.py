@@ -55,7 +55,7 @@ from .results import (
     parse_targets,
 )
 
-__all__ = ["ZenohSender", "zenoh_config"]
+__all__ = ["RECONNECT_DEFAULTS", "ZenohSender", "zenoh_config"]
 
 _WILDCARDS = frozenset("*$?#/")
 
@@ -86,7 +86,34 @@ def zenoh_config(
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     for key, value in (overrides or {}).items():
         conf.insert_json5(key, json.dumps(value))
+    for key, value in RECONNECT_DEFAULTS.items():
+        if key not in (overrides or {}) and (config_file is None or _unset(conf, key)):
+            conf.insert_json5(key, json.dumps(value))
     return conf
+
+
+# Reconnection, where neither the config file nor ``overrides`` set it: zenoh retries a lost
+# connect endpoint after 1 s, then 2 s, then every 4 s (its defaults), so a session notices a
+# returning router up to 4 s late; retrying every 0.25-0.5 s brings it back within 1 s of the
+# router's return (bench/reconnect.py, docs/deployment.md).  The lease (zenoh's default 10 s,
+# 4 keep-alives per lease) bounds how long a router that vanished without closing its sockets
+# (power loss, a cable) goes unnoticed: 3 s.
+RECONNECT_DEFAULTS: dict[str, Any] = {
+    "connect/retry": {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 1.5},
+    "transport/link/tx/lease": 3000,
+}
+
+
+def _unset(conf: Any, key: str) -> bool:
+    """The config file left ``key`` at zenoh's default (null; the lease reads as 10000 either
+    way, so a file's lease is always kept)."""
+    try:
+        value = json.loads(conf.get_json(key))
+    except Exception:
+        return False
+    if isinstance(value, dict):
+        return all(v is None for v in value.values())
+    return value is None
 
 
 def _zenoh() -> Any:
