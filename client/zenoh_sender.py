@@ -42,6 +42,7 @@ from typing import Any
 
 from . import wire
 from ._pending import PendingFrames, ResultQueue, SenderStats
+from .auth import attachment
 from .capture.base import CapturedFrame
 from .enrolment import Example, Reference, check_target_name, encode_enrolment, enrol_examples, reference_body
 from .errors import ClientError, ConnectionFailed, DetectError, DetectTimeout, service_error
@@ -54,7 +55,7 @@ from .results import (
     parse_targets,
 )
 
-__all__ = ["ZenohSender", "zenoh_config"]
+__all__ = ["RECONNECT_DEFAULTS", "ZenohSender", "zenoh_config"]
 
 _WILDCARDS = frozenset("*$?#/")
 
@@ -85,7 +86,34 @@ def zenoh_config(
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     for key, value in (overrides or {}).items():
         conf.insert_json5(key, json.dumps(value))
+    for key, value in RECONNECT_DEFAULTS.items():
+        if key not in (overrides or {}) and (config_file is None or _unset(conf, key)):
+            conf.insert_json5(key, json.dumps(value))
     return conf
+
+
+# Reconnection, where neither the config file nor ``overrides`` set it: zenoh retries a lost
+# connect endpoint after 1 s, then 2 s, then every 4 s (its defaults), so a session notices a
+# returning router up to 4 s late; retrying every 0.25-0.5 s brings it back within 1 s of the
+# router's return (bench/reconnect.py, docs/deployment.md).  The lease (zenoh's default 10 s,
+# 4 keep-alives per lease) bounds how long a router that vanished without closing its sockets
+# (power loss, a cable) goes unnoticed: 3 s.
+RECONNECT_DEFAULTS: dict[str, Any] = {
+    "connect/retry": {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 1.5},
+    "transport/link/tx/lease": 3000,
+}
+
+
+def _unset(conf: Any, key: str) -> bool:
+    """The config file left ``key`` at zenoh's default (null; the lease reads as 10000 either
+    way, so a file's lease is always kept)."""
+    try:
+        value = json.loads(conf.get_json(key))
+    except Exception:
+        return False
+    if isinstance(value, dict):
+        return all(v is None for v in value.values())
+    return value is None
 
 
 def _zenoh() -> Any:
@@ -117,6 +145,10 @@ class ZenohSender:
         Bounds of the pending map (frames waiting for their results).
     max_queued : int
         Bound of the queue behind :meth:`results` (oldest results dropped beyond it).
+    token : str, optional
+        The service's API token, sent as the attachment ``Bearer <token>`` of target queries
+        (and of frames and detect queries, which need it when the service says so); default:
+        ``$FCM_PEOPLE_API_TOKEN`` when set.
     """
 
     def __init__(
@@ -137,6 +169,7 @@ class ZenohSender:
         max_pending: int = 64,
         pending_ttl_s: float = 10.0,
         max_queued: int = 64,
+        token: str | None = None,
     ) -> None:
         if not robot or _WILDCARDS & set(robot):
             raise ValueError(f"robot id must be one key chunk without '/' or wildcards, got {robot!r}")
@@ -166,6 +199,7 @@ class ZenohSender:
         self._zenoh: Any = None
         self._seq = itertools.count(1)
         self._lock = threading.Lock()
+        self._attachment = attachment(token)
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -248,7 +282,7 @@ class ZenohSender:
         payload, fid = self._payload(frame, frame_id)
         self.pending.add(fid)
         try:
-            self._publisher.put(payload)
+            self._publisher.put(payload, attachment=self._attachment)
         except self._zenoh.ZError as exc:
             raise ConnectionFailed(f"zenoh: publishing frame {fid!r} failed ({exc})") from None
         self.stats.sent += 1
@@ -278,7 +312,7 @@ class ZenohSender:
         payload, fid = self._payload(frame, None)
         self.pending.add(fid)
         entry = self.pending.waiter(fid)
-        self._publisher.put(payload)
+        self._publisher.put(payload, attachment=self._attachment)
         self.stats.sent += 1
         assert entry is not None
         if not entry.event.wait(timeout):
@@ -302,7 +336,11 @@ class ZenohSender:
         payload, fid = self._payload(frame, frame_id)
         start = time.perf_counter()
         try:
-            replies = list(self._session.get(self.detect_key, payload=payload, timeout=timeout))
+            replies = list(
+                self._session.get(
+                    self.detect_key, payload=payload, attachment=self._attachment, timeout=timeout
+                )
+            )
         except self._zenoh.ZError as exc:
             raise ConnectionFailed(f"zenoh: query for frame {fid!r} failed ({exc})") from None
         latency = (time.perf_counter() - start) * 1000.0
@@ -410,7 +448,9 @@ class ZenohSender:
         self.open()
         start = time.perf_counter()
         try:
-            replies = list(self._session.get(key, payload=payload, timeout=timeout))
+            replies = list(
+                self._session.get(key, payload=payload, attachment=self._attachment, timeout=timeout)
+            )
         except self._zenoh.ZError as exc:
             raise ConnectionFailed(f"zenoh: query {key} failed ({exc})") from None
         latency = (time.perf_counter() - start) * 1000.0

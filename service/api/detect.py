@@ -2,12 +2,16 @@
 
 Order of work, so that nothing unbounded happens before a check:
 
-1. the media type (415) and readiness (503);
-2. a place in the detection pool (503 + ``Retry-After`` when all are taken; nothing queues
+1. readiness (503), the API token when ``token_for_detect`` (401, 403), the media type (415);
+2. a free place in the detection pool, or 503 + ``Retry-After`` at once (nothing queues
    beyond ``max_inflight``);
-3. the body, refused from its ``Content-Length`` or while streaming past ``max_body_bytes`` (413),
-   or when it does not arrive within ``body_timeout_s`` (408);
-4. in a worker thread (:func:`service.pipeline.run_detection`, which hands the frame to a
+3. the body (:mod:`service.api.bodies`, without holding a detection place, so that slow
+   clients cannot starve the others): refused from its ``Content-Length`` or while streaming
+   past ``max_body_bytes`` (413), when it does not arrive within ``body_timeout_s`` or slower
+   than ``min_body_rate`` (408), or when ``max_body_reads`` bodies are already arriving (503);
+   an answer sent before the body ended closes the connection;
+4. a place in the detection pool (503 when they were taken meanwhile);
+5. in a worker thread (:func:`service.pipeline.run_detection`, which hands the frame to a
    detection process when ``detect_processes`` > 0; a process that dies answers 500
    ``internal``): decoding (400 ``bad_frame``, 413 past ``max_frame_pixels``), detection,
    and the overlay PNG when asked for.  A frame with a frame id (the ``frame_id`` field, or the
@@ -17,7 +21,6 @@ Order of work, so that nothing unbounded happens before a check:
 
 from __future__ import annotations
 
-import asyncio
 import functools
 import logging
 from collections.abc import Callable
@@ -28,13 +31,14 @@ from fastapi.responses import Response
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from client.wire import MAX_FRAME_ID_BYTES
 from service.core.frame import Frame, FrameError
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.frames import frame_from_upload
 from service.pipeline import run_detection
 from service.recent import RecentFrames
 
-from .deps import ReadyDetector, State
+from .deps import DetectToken, ReadyDetector, State
 from .errors import error_responses
 from .schemas import DetectResponse
 from .state import ServiceState
@@ -50,9 +54,56 @@ OCTET_STREAM = "application/octet-stream"
 FILE_FIELDS = ("depth", "color")
 TEXT_FIELDS = ("intrinsics", "floor_plane", "sensor_height", "pitch", "roll", "frame_id")
 
+# What the form fields accept, as far as JSON Schema can say it: number lists by pattern
+# (decimals without exponents; fx and fy positive, at most 12 digits before the point, cx and cy
+# at most 9: inside service.core.frame's ranges), scalars by range.  What it cannot say is
+# checked by the service and answered 400 bad_frame: the images' contents (16-bit depth of at
+# least 2 x 2 pixels, colour of the same size), a floor plane's geometry (a non-zero normal that
+# is not the camera's x axis, the camera at most 1000 m above it), and that the floor is either
+# floor_plane or sensor_height.
+_DECIMAL = r"[-+]?[0-9]{1,9}(\.[0-9]*)?"
+_POSITIVE = r"\+?[1-9][0-9]{0,11}(\.[0-9]*)?"
+INTRINSICS_PATTERN = rf"^ *{_POSITIVE} *, *{_POSITIVE} *, *{_DECIMAL} *, *{_DECIMAL} *$"
+FLOOR_PLANE_PATTERN = rf"^ *{_DECIMAL} *, *{_DECIMAL} *, *{_DECIMAL} *, *{_DECIMAL} *$"
+FRAME_FIELDS_SCHEMA: dict[str, Any] = {
+    "intrinsics": {
+        "type": "string",
+        "pattern": INTRINSICS_PATTERN,
+        "description": "fx,fy,cx,cy in pixels (fx, fy in [0.001, 1e12]; |cx|, |cy| <= 1e9)",
+        "example": "525,525,320,240",
+    },
+    "floor_plane": {
+        "type": "string",
+        "pattern": FLOOR_PLANE_PATTERN,
+        "description": "a,b,c,d of the floor plane in the camera frame, metres (or sensor_height): "
+        "a non-zero normal (a, b, c), not the camera's x axis, |d| / |(a, b, c)| in (0, 1000]",
+        "example": "0,-1,0,0.74",
+    },
+    "sensor_height": {
+        "type": "number",
+        "minimum": 0.001,
+        "maximum": 1000,
+        "description": "camera height above the floor, metres (instead of floor_plane)",
+    },
+    "pitch": {
+        "type": "number",
+        "exclusiveMinimum": -90,
+        "exclusiveMaximum": 90,
+        "description": "camera pitch, degrees, down positive (with sensor_height)",
+    },
+    "roll": {
+        "type": "number",
+        "exclusiveMinimum": -90,
+        "exclusiveMaximum": 90,
+        "description": "camera roll, degrees (with sensor_height)",
+    },
+}
 _MULTIPART_SCHEMA: dict[str, Any] = {
     "type": "object",
     "required": ["depth", "intrinsics"],
+    "additionalProperties": False,
+    "dependentRequired": {"pitch": ["sensor_height"], "roll": ["sensor_height"]},
+    "not": {"required": ["floor_plane", "sensor_height"]},
     "properties": {
         "depth": {
             "type": "string",
@@ -64,26 +115,13 @@ _MULTIPART_SCHEMA: dict[str, Any] = {
             "format": "binary",
             "description": "8-bit PNG or JPEG registered to the depth image (same size); optional",
         },
-        "intrinsics": {
-            "type": "string",
-            "description": "fx,fy,cx,cy in pixels",
-            "example": "525,525,320,240",
-        },
-        "floor_plane": {
-            "type": "string",
-            "description": "a,b,c,d of the floor plane in the camera frame, metres (or sensor_height)",
-            "example": "0,-1,0,0.74",
-        },
-        "sensor_height": {"type": "number", "description": "camera height above the floor, metres"},
-        "pitch": {
-            "type": "number",
-            "description": "camera pitch, degrees, down positive (with sensor_height)",
-        },
-        "roll": {"type": "number", "description": "camera roll, degrees (with sensor_height)"},
+        **FRAME_FIELDS_SCHEMA,
         "frame_id": {
             "type": "string",
+            "maxLength": 256,
             "description": 'carried into the result; with it the frame is kept (robot "http") for '
-            "enrolment by reference, POST /v1/targets/{name} with JSON",
+            "enrolment by reference, POST /v1/targets/{name} with JSON; the service takes up to "
+            f"{MAX_FRAME_ID_BYTES} bytes of UTF-8",
         },
     },
 }
@@ -115,7 +153,7 @@ _RESPONSES: dict[int | str, dict[str, Any]] = {
         "description": "The domains of the frame (JSON), or with ?overlay=png the overlay image",
         "content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
     },
-    **error_responses(400, 408, 413, 415, 422, 503),
+    **error_responses(400, 401, 403, 408, 413, 415, 422, 503),
 }
 
 
@@ -129,37 +167,6 @@ def _media_type(request: Request) -> str:
             f"(a wire frame), found {found}",
         )
     return media
-
-
-def _too_large(what: str, size: int | str, limit: int) -> ServiceFault:
-    return ServiceFault(
-        ErrorCode.PAYLOAD_TOO_LARGE, f"{what} of {size} bytes is more than the limit of {limit} bytes"
-    )
-
-
-async def _read_body(request: Request, limit: int, timeout_s: float) -> bytes:
-    declared = request.headers.get("content-length")
-    if declared is not None:
-        if not declared.strip().isdigit():
-            raise ServiceFault(
-                ErrorCode.BAD_REQUEST, f"Content-Length must be a number of bytes, got {declared!r}"
-            )
-        if int(declared) > limit:
-            raise _too_large("body", int(declared), limit)
-    chunks: list[bytes] = []
-    total = 0
-    try:
-        async with asyncio.timeout(timeout_s):
-            async for chunk in request.stream():
-                total += len(chunk)
-                if total > limit:
-                    raise _too_large("body", f"more than {limit}", limit)
-                chunks.append(chunk)
-    except TimeoutError:
-        raise ServiceFault(
-            ErrorCode.REQUEST_TIMEOUT, f"the body did not arrive within {timeout_s} s ({total} bytes read)"
-        ) from None
-    return b"".join(chunks)
 
 
 async def _read_form(request: Request, body: bytes) -> dict[str, Any]:
@@ -219,21 +226,25 @@ async def detect(
     request: Request,
     state: State,
     detector: ReadyDetector,
+    _token: DetectToken,
     overlay: Annotated[
         Literal["png"] | None, Query(description="png: answer with the overlay image instead of JSON")
     ] = None,
 ) -> Response:
-    settings, metrics, pool = state.settings, state.metrics, state.pool
-    assert pool is not None  # ReadyDetector guarantees a started service
+    settings, metrics, pool, bodies = state.settings, state.metrics, state.pool, state.bodies
+    assert pool is not None and bodies is not None  # ReadyDetector guarantees a started service
     frame_id: str | None = None
     try:
         media = _media_type(request)
         metrics.frame_received(ROBOT)
         try:
+            pool.check_free()  # refuse at once when saturated, before receiving the body
+            body = await bodies.read(
+                request, limit=settings.max_body_bytes, timeout_s=settings.body_timeout_s
+            )
             async with pool.place():
                 metrics.inflight(ROBOT, 1)
                 try:
-                    body = await _read_body(request, settings.max_body_bytes, settings.body_timeout_s)
                     source: bytes | Callable[[], Frame]
                     if media == OCTET_STREAM:
                         source = body
