@@ -33,10 +33,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import os
-import sys
 import time
 from collections.abc import AsyncIterator
 from pathlib import Path
@@ -52,6 +50,7 @@ from service.api.state import ServiceState
 from service.auth import startup_warnings
 from service.core.detector import Detector
 from service.live import LiveBoard
+from service.logs import JsonFormatter, configure_logging
 from service.memory import freeze_startup_objects, keep_freed_heap
 from service.metrics import ServiceMetrics
 from service.pipeline import warm_colour_table
@@ -62,40 +61,6 @@ __all__ = ["JsonFormatter", "configure_logging", "create_app", "run"]
 log = logging.getLogger("service")
 
 EXIT_BAD_MODEL = 4  # a model file cannot be used (3: uvicorn did not start for another reason)
-
-_RECORD_FIELDS = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {"message", "asctime"}
-
-
-class JsonFormatter(logging.Formatter):
-    """One JSON object per line: ``ts``, ``level``, ``logger``, ``msg`` and any ``extra=`` fields."""
-
-    def format(self, record: logging.LogRecord) -> str:
-        entry: dict[str, Any] = {
-            "ts": round(record.created, 3),
-            "level": record.levelname,
-            "logger": record.name,
-            "msg": record.getMessage(),
-        }
-        entry.update({k: v for k, v in vars(record).items() if k not in _RECORD_FIELDS})
-        if record.exc_info:
-            entry["exc"] = self.formatException(record.exc_info)
-        return json.dumps(entry, default=str)
-
-
-def configure_logging(level: str = "INFO", fmt: str = "text") -> None:
-    """Log to stderr for the whole process (uvicorn's loggers included), as text or JSON lines."""
-    handler = logging.StreamHandler(sys.stderr)
-    if fmt == "json":
-        handler.setFormatter(JsonFormatter())
-    else:
-        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-    root = logging.getLogger()
-    root.handlers[:] = [handler]
-    root.setLevel(level)
-    for name in ("uvicorn", "uvicorn.error", "uvicorn.access"):
-        logging.getLogger(name).handlers[:] = []
-        logging.getLogger(name).propagate = True
-
 
 def _load_detector(settings: Settings) -> Detector:
     from service.core.loading import load_detector
@@ -132,6 +97,8 @@ def _start_processes(settings: Settings) -> Any:
         settings.mode,
         max_frame_bytes=settings.max_body_bytes,
         max_frame_pixels=settings.max_frame_pixels,
+        log_level=settings.log_level,
+        log_format=settings.log_format,
     ).start()
 
 

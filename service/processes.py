@@ -212,9 +212,16 @@ class _WorkerState:
         return {"frame_id": frame.frame_id, "has_colour": colour is not None, "domains": domains}
 
 
-def _worker_main(conn: Connection, models_dir: str | None, mode: str, max_pixels: int) -> None:
-    """A worker process: load, say ready, then answer tasks until the pipe closes."""
+def _worker_main(
+    conn: Connection, models_dir: str | None, mode: str, max_pixels: int, logs: tuple[str, str] | None
+) -> None:
+    """A worker process: configure logging as the server's (``logs``: level and format), load,
+    say ready, then answer tasks until the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us; a Ctrl-C reaches us too
+    if logs is not None:
+        from service.logs import configure_logging
+
+        configure_logging(*logs)
     keep_freed_heap()
     try:
         state = _WorkerState(models_dir, mode)
@@ -222,6 +229,7 @@ def _worker_main(conn: Connection, models_dir: str | None, mode: str, max_pixels
         conn.send_bytes(json.dumps({"status": "failed", "message": f"{type(exc).__name__}: {exc}"}).encode())
         return
     freeze_startup_objects()
+    log.info("detection process %d ready (mode %s)", os.getpid(), mode, extra={"pid": os.getpid()})
     conn.send_bytes(json.dumps({"status": "ready", "pid": os.getpid()}).encode())
     while True:
         try:
@@ -239,10 +247,8 @@ def _worker_main(conn: Connection, models_dir: str | None, mode: str, max_pixels
         except FrameError as exc:
             reply = {"status": "bad_frame", "message": str(exc), "frame_id": getattr(exc, "frame_id", None)}
         except Exception as exc:  # reported to the caller as internal; the worker carries on
-            import traceback
-
             reply = {"status": "internal", "message": f"{type(exc).__name__}: {exc}"}
-            traceback.print_exc()
+            log.exception("detection process %d: task failed", os.getpid())
         try:
             conn.send_bytes(json.dumps(reply).encode())
             conn.send_bytes(body)
@@ -284,6 +290,8 @@ class DetectionProcesses:
         max_frame_pixels: int = wire.DEFAULT_MAX_PIXELS,
         task_timeout_s: float = 30.0,
         start_timeout_s: float = 120.0,
+        log_level: str | None = None,
+        log_format: str = "text",
     ) -> None:
         if n < 1:
             raise ValueError(f"need at least one worker process, got {n}")
@@ -292,6 +300,7 @@ class DetectionProcesses:
             None if models_dir is None else str(models_dir),
             mode,
             int(max_frame_pixels),
+            None if log_level is None else (log_level, log_format),  # as the server logs
         )
         self.max_frame_bytes = int(max_frame_bytes)
         self.task_timeout_s = task_timeout_s

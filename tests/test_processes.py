@@ -337,7 +337,7 @@ def test_enrolment_while_detecting_the_next_frame_carries_the_target(
     (models_dir / "targets" / "navy-copy.json").write_text("{ not a profile")
     r = http.post("/v1/detect", content=frame_to_wire(paint(TARGET, 0, "t0")), headers=OCTET)
     assert r.status_code == 200 and r.json()["domains"][0]["is_human"], r.text
-    stop = threading.Event()
+    stop, first = threading.Event(), threading.Event()
     statuses: list[int] = []
 
     def keep_detecting() -> None:
@@ -348,9 +348,11 @@ def test_enrolment_while_detecting_the_next_frame_carries_the_target(
                         "/v1/detect", content=frame_to_wire(paint(TARGET_LATER, 2, "")), headers=OCTET
                     ).status_code
                 )
+                first.set()
 
     background = threading.Thread(target=keep_detecting, daemon=True)
     background.start()
+    assert first.wait(30), "the background detections did not start"
     try:
         body = {"examples": [{"robot": "http", "frame_id": "t0", "domain_id": 0}], "threshold": 0.6}
         r = http.post("/v1/targets/navy", json=body)
@@ -485,3 +487,13 @@ def test_detection_threads_default_to_one_per_process(monkeypatch: pytest.Monkey
     assert Settings().workers == 2
     with pytest.raises(ValueError, match="max_inflight"):
         Settings(detect_processes=9, max_inflight=8)
+
+
+def test_detection_processes_log_as_the_server_does(capfd: pytest.CaptureFixture[str]) -> None:
+    from service.processes import DetectionProcesses
+
+    with DetectionProcesses(1, REPO / "models", log_level="INFO", log_format="json") as pool:
+        (pid,) = pool.pids
+    lines = [json.loads(line) for line in capfd.readouterr().err.splitlines() if line.startswith("{")]
+    ready = [e for e in lines if e.get("logger") == "service.processes" and e.get("pid") == pid]
+    assert ready and ready[0]["level"] == "INFO" and "ready" in ready[0]["msg"], lines
