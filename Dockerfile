@@ -51,8 +51,9 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PATH=/opt/venv/bin:$PATH
 
-# --- dependency layer: only pyproject.toml (and any wheels), so source edits do not re-install it
-COPY pyproject.toml /src/pyproject.toml
+# --- dependency layer: only pyproject.toml and the lock (and any wheels), so source edits do not
+# re-install it; requirements.lock pins every version, as CI installs them
+COPY pyproject.toml requirements.lock /src/
 RUN --mount=type=bind,source=docker/wheelhouse,target=/wheels \
     set -eu; \
     python -m venv /opt/venv; \
@@ -60,10 +61,10 @@ RUN --mount=type=bind,source=docker/wheelhouse,target=/wheels \
         > /src/requirements.txt; \
     if ls /wheels/*.whl >/dev/null 2>&1; then \
         echo "installing from the wheelhouse only"; \
-        pip install --no-index --find-links /wheels -r /src/requirements.txt; \
+        pip install --no-index --find-links /wheels -c /src/requirements.lock -r /src/requirements.txt; \
     else \
         echo "installing from the package index"; \
-        pip install -r /src/requirements.txt; \
+        pip install -c /src/requirements.lock -r /src/requirements.txt; \
     fi; \
     rm -rf /src
 

@@ -240,7 +240,7 @@ phase "wheelhouse (host pip download)"
 # a copy of the build context, so that the work tree never holds the downloaded wheels
 CONTEXT="$TMP/context"
 mkdir -p "$CONTEXT"
-cp -a Dockerfile .dockerignore compose.yaml pyproject.toml setup.py MANIFEST.in README.md LICENSE service client models docker \
+cp -a Dockerfile .dockerignore compose.yaml pyproject.toml requirements.lock setup.py MANIFEST.in README.md LICENSE service client models docker \
     "$CONTEXT"/
 rm -f "$CONTEXT"/docker/wheelhouse/*.whl
 PYTHON="$PYTHON" timeout 600 bash docker/fetch-wheels.sh "$CONTEXT/docker/wheelhouse" \

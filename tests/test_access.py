@@ -26,6 +26,8 @@ from service.auth import check_token, startup_warnings, token_of
 from service.errors import ErrorCode, ServiceFault
 from service.settings import Settings
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 TOKEN = "s3cret-token-for-the-tests"
 NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
 WAIT = 20.0

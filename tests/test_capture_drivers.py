@@ -19,6 +19,8 @@ import pytest
 
 from client.capture import CaptureError, base, k4a, kinect1, kinect2, open_source, openni, realsense
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 REPO = Path(__file__).resolve().parents[1]
 DEPTH = REPO / "tests" / "fixtures" / "office1_depth_mm.png"
 

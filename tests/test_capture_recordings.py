@@ -26,6 +26,8 @@ from client import cli
 from client.capture import CapturedFrame, CaptureError, SessionSource, open_source
 from client.capture.k4a import ColourToDepth
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 REPO = Path(__file__).resolve().parents[1]
 
 

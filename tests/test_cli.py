@@ -13,6 +13,8 @@ from servers import run_cli
 
 from service.core.io import read_pcd
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 FIXTURES = Path(__file__).parent / "fixtures"
 REPO = Path(__file__).resolve().parents[1]
 

@@ -29,6 +29,8 @@ from servers import ServeProcess, copy_models, free_port, run_cli, zenoh_config_
 from client.capture import CapturedFrame
 from client.http import HttpClient
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 REPO = Path(__file__).resolve().parents[1]
 NAVY, RED = (30, 40, 110), (190, 40, 35)
 WAIT = 20.0

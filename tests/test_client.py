@@ -48,6 +48,8 @@ from client.http import HttpClient
 from client.results import DetectionResult, parse_result
 from client.zenoh_sender import ZenohSender
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 REPO = Path(__file__).resolve().parents[1]
 DEPTH = FIXTURES / "office1_depth_mm.png"

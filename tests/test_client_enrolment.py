@@ -34,6 +34,8 @@ from client.http import HttpClient
 from client.results import EnrolmentResult, TargetInfo
 from client.zenoh_sender import ZenohSender
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 REPO = Path(__file__).resolve().parents[1]
 NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
 WAIT = 20.0

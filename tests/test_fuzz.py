@@ -29,6 +29,8 @@ from client.errors import ErrorCode
 from client.zenoh_sender import zenoh_config
 from service.app import create_app
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 SEED = 15
 NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
 WAIT = 20.0

@@ -23,6 +23,8 @@ from service.core.io import estimate_intrinsics, frame_from_pcd, read_color_imag
 from service.errors import ServiceFault
 from service.settings import Settings
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 DEPTH = FIXTURES / "office1_depth_mm.png"
 RGB = FIXTURES / "office1_rgb.png"

@@ -22,6 +22,8 @@ from client.wire import encode_frame
 from service.app import create_app
 from service.settings import Settings
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 MAX_BODY = 2 * 1024 * 1024
 
 

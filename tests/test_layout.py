@@ -41,3 +41,22 @@ def test_the_client_never_imports_the_service() -> None:
 )
 def test_the_core_imports_no_front_end(forbidden: str) -> None:
     assert _offenders("service/core", (forbidden,)) == []
+
+
+def test_the_lock_pins_every_dependency_of_the_project_and_its_tests() -> None:
+    import re
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    wanted = [*project["dependencies"], *project["optional-dependencies"]["test"]]
+
+    def name(requirement: str) -> str:
+        return re.split(r"[\s<>=!~;\[]", requirement, maxsplit=1)[0].lower().replace("_", "-")
+
+    pinned = {}
+    for line in (REPO / "requirements.lock").read_text(encoding="utf-8").splitlines():
+        if line.strip() and not line.startswith("#"):
+            package, _, version = line.partition("==")
+            pinned[name(package)] = version
+    assert all(pinned.values()), "every line of requirements.lock is NAME==VERSION"
+    assert sorted(name(r) for r in wanted if name(r) not in pinned and "win32'" not in r) == []

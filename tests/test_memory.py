@@ -11,6 +11,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 CALL = "from service.memory import keep_freed_heap; print(keep_freed_heap())"
 
 

@@ -14,6 +14,8 @@ from client.capture import CameraIntrinsics
 from client.numbers import attach_negative_values, parse_intrinsics, parse_plane
 from service.core.frame import FloorPlane, FrameError, Intrinsics
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 PERSON = Path(__file__).resolve().parent / "fixtures" / "person.pcd"
 
 

@@ -17,6 +17,8 @@ from servers import ThreadServer, copy_models
 from service.app import create_app
 from service.settings import Settings
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 REPO = Path(__file__).resolve().parents[1]
 
 

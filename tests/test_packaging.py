@@ -32,6 +32,8 @@ import pytest
 from fixture_frames import person_frame
 from servers import run_cli
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 REPO = Path(__file__).resolve().parents[1]
 PERSON = REPO / "tests" / "fixtures" / "person.pcd"
 EXT_SUFFIX = sysconfig.get_config_var("EXT_SUFFIX")

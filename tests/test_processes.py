@@ -37,6 +37,8 @@ from service.settings import Settings
 from service.targets import pennfudan_person_pixels
 from service.targets.references import cached_features
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 zenoh = pytest.importorskip("zenoh")
 from client.zenoh_sender import zenoh_config  # noqa: E402
 

@@ -46,6 +46,9 @@ from service.ros2.config import DEFAULT_TOPICS, parse_robot, robots_from_file
 from service.ros2.messages import DETECTIONS_TYPE, DOMAINS_TYPE, decode, encode, typestore
 from service.zenoh_front import ZenohFront, ZenohOptions, zenoh_config
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
+
 NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
 WAIT = 20.0
 STORE = typestore("jazzy")

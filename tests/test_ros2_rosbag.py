@@ -32,6 +32,9 @@ from client.capture.rosbag import RosbagSource
 from client.errors import CaptureError
 from service.core.frame import Frame
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
+
 DEPTH = "/camera/camera/aligned_depth_to_color/image_raw"
 COLOR = "/camera/camera/color/image_raw"
 INFO = "/camera/camera/aligned_depth_to_color/camera_info"

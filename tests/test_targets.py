@@ -57,6 +57,8 @@ from service.targets import (
 )
 from service.zenoh_front import ZenohFront, ZenohOptions, zenoh_config
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 REPO = Path(__file__).resolve().parents[1]
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 TARGET, COMPANION = "PennPed00069:1", "PennPed00069:2"

@@ -32,6 +32,8 @@ from service.live import LiveBoard, TooManyViewers
 from service.metrics import ServiceMetrics
 from service.settings import Settings
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 REPO = Path(__file__).resolve().parents[1]
 STATIC = REPO / "service" / "static"
 WAIT = 20.0

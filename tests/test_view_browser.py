@@ -31,7 +31,7 @@ from view_frames import human_contour, painted, person_point
 from service.app import create_app
 from service.zenoh_front import zenoh_config
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.integration]
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURES = REPO / "tests" / "fixtures"

@@ -15,6 +15,8 @@ from hypothesis import strategies as st
 from client import wire
 from client.wire import WireError, WireTooLarge, decode_frame, encode_frame
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 positive = st.floats(1e-3, 1e5, allow_nan=False, allow_infinity=False)
 

@@ -37,6 +37,8 @@ from service.metrics import ServiceMetrics
 from service.settings import Settings
 from service.zenoh_front import LatestFrameSlots, Offer, ZenohFront, ZenohOptions, zenoh_config
 
+pytestmark = pytest.mark.integration  # starts servers, sessions or commands
+
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 REPO = Path(__file__).resolve().parents[1]
 NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
