@@ -63,6 +63,24 @@ def check_name(name: str) -> str:
 Update = Literal["single", "converge"]
 
 
+def checked_examples(
+    positives: np.ndarray, negatives: np.ndarray, generic_file: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """``positives`` and ``negatives`` as float64 ``(n, features)`` arrays, each with at least one
+    row, else :class:`EnrolmentError` (``generic_file``: the shipped negatives that would have
+    supplied them)."""
+    pos = np.asarray(positives, dtype=np.float64)
+    neg = np.asarray(negatives, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[0] < 1:
+        raise EnrolmentError("at least one positive example is needed")
+    if neg.ndim != 2 or neg.shape[0] < 1:
+        raise EnrolmentError(
+            "no negatives: give negative examples, or positives in frames with other people, "
+            f"or ship models/{generic_file}"
+        )
+    return pos, neg
+
+
 def train_target(
     positives: np.ndarray,
     negatives: np.ndarray,
@@ -113,15 +131,7 @@ def train_target(
         return train_parts(
             positives, negatives, name=name, threshold=threshold, seen=seen, provenance=provenance
         )
-    pos = np.asarray(positives, dtype=np.float64)
-    neg = np.asarray(negatives, dtype=np.float64)
-    if pos.ndim != 2 or pos.shape[0] < 1:
-        raise EnrolmentError("at least one positive example is needed")
-    if neg.ndim != 2 or neg.shape[0] < 1:
-        raise EnrolmentError(
-            "no negatives: give negative examples, or positives in frames with other people, "
-            "or ship models/generic_negatives.json"
-        )
+    pos, neg = checked_examples(positives, negatives, "generic_negatives.json")
     X = np.vstack([pos, neg])
     y = np.r_[np.zeros(len(pos), np.int64), np.ones(len(neg), np.int64)]
     weight = None
@@ -186,15 +196,7 @@ def train_parts(
     the likeliest to be confused with the target, since they will be seen again, under the same
     light.  Provenance records both figures and each positive's leave-one-out score.
     """
-    pos = np.asarray(positives, dtype=np.float64)
-    neg = np.asarray(negatives, dtype=np.float64)
-    if pos.ndim != 2 or pos.shape[0] < 1:
-        raise EnrolmentError("at least one positive example is needed")
-    if neg.ndim != 2 or neg.shape[0] < 1:
-        raise EnrolmentError(
-            "no negatives: give negative examples, or positives in frames with other people, "
-            "or ship models/generic_negatives_parts.json"
-        )
+    pos, neg = checked_examples(positives, negatives, "generic_negatives_parts.json")
     config = DetectorConfig()
     model = ClassifierModel(
         format=TARGET_FORMAT,
