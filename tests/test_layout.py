@@ -60,3 +60,17 @@ def test_the_lock_pins_every_dependency_of_the_project_and_its_tests() -> None:
             pinned[name(package)] = version
     assert all(pinned.values()), "every line of requirements.lock is NAME==VERSION"
     assert sorted(name(r) for r in wanted if name(r) not in pinned and "win32'" not in r) == []
+
+
+STAGES = (
+    "labelling floor floor_fit gating candidates heads person_checks backproject contour fourier "
+    "features fcm colour detector results"
+).split()
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_every_stage_module_cites_the_paper_in_its_references(stage: str) -> None:
+    import importlib
+
+    doc = importlib.import_module(f"service.core.{stage}").__doc__ or ""
+    assert "\nReferences\n----------\n.. [1] The paper" in doc and "§" in doc.split("References")[1]

@@ -4,6 +4,12 @@ A pixel ``(v, u)`` with depth ``z`` mm becomes ``X = (u - cx) z / fx``, ``Y = (v
 ``Z = z`` in millimetres: x right, y down, z forward.  The labelling kernel back-projects each
 pixel itself with the ray factors of :func:`ray_factors`; :func:`backproject` gives the same
 points as arrays, for the stages that need points of a few pixels and for tests.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2: the camera frame (x right, y down, z forward) the
+       domains are measured in.
 """
 
 from __future__ import annotations

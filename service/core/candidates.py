@@ -18,6 +18,12 @@ failures are fixed here, between the labelling and the size gate (the paper's pi
 Both edit the labelling in place (the label image) and return new statistics: a rejoined
 head's label keeps no pixel (its count is 0, so it never passes the gate); the parts of a
 split domain after the first take new labels ``n_domains, n_domains + 1, ...``.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.1: the domains these candidates are made from (the
+       splitting and joining are this project's, see ``docs/pipeline.md``).
 """
 
 from __future__ import annotations

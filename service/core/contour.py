@@ -21,6 +21,13 @@ image: a few microseconds for a domain's outline where OpenCV took 30-100 us.  T
 exactly the same area are left to OpenCV (its order decides which is "the largest").
 ``tests/test_outline_kernel.py`` checks the kernel against OpenCV on random masks and on every
 gated domain of the real frames.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.2: the contour of the upper half of a domain, from
+       which the descriptors are taken.
+.. [2] §5.2: the contour returned with each domain.
 """
 
 from __future__ import annotations

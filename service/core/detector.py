@@ -18,6 +18,12 @@ a loaded target needs it.  A detector is
 immutable: :meth:`Detector.with_targets` builds a new one sharing the shape model and the
 colour lookup table, so a service swaps one reference and a running detection never sees a
 half-changed target set.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.1 (segmentation), §2.2 (shape feature), §3.3 and
+       §5.1 (FCM), §4.1 (colour feature), §5.2 (the two detectors), Fig. 7 (the pipeline).
 """
 
 from __future__ import annotations

@@ -15,6 +15,12 @@ OpenCV's); one kernel call thresholds, dilates and traces the resized half
 domains of a frame are one numpy call (``domains_shape_features``).  Every step gives the bytes
 the plain computation gives (``tests/test_features.py``, ``tests/test_outline_kernel.py``,
 ``tests/test_fourier_kernel.py``).
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.2, eqs 1-3: the shape feature (P-type descriptors
+       of the upper-half contour).
 """
 
 from __future__ import annotations

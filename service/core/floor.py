@@ -7,6 +7,11 @@ and roll, see ``FloorPlane.from_sensor_pose``); a point is floor when it lies le
 (``labelling.label_domains``) measures every pixel along the two axes returned here and drops
 the floor points.  Without a floor, heights are measured along the camera's -y axis from the
 optical centre and nothing is removed.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.1: removal of the floor before labelling.
 """
 
 from __future__ import annotations

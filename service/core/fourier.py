@@ -11,6 +11,14 @@ Because ``w`` are unit tangents, the descriptors do not change under translation
 of the curve.  For a closed curve a different start point multiplies ``c(k)`` by a phase, so
 ``contour.outer_contour`` fixes the start point (top-most, then left-most, clockwise); the open
 outline's start point is the left end of the cut.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.2, eqs 1-3: the P-type Fourier descriptors of a
+       contour.
+.. [2] The paper's ref. [8], Y. Uesaka, A new Fourier descriptor applicable to open curves, Trans.
+       IEICE 67-A(3), 1984.
 """
 
 from __future__ import annotations

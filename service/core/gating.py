@@ -5,6 +5,12 @@
 extent along the up direction (the floor normal, or -y without a floor) and its width its
 extent across the view (see ``floor.floor_axes``); both come with the labelling
 (``labelling.DomainStats``).
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.1: the domains kept by their size (width and height
+       in metres).
 """
 
 from __future__ import annotations

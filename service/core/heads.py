@@ -17,6 +17,12 @@ profiles and masks, every candidate domain of the real frames).  Measured with l
 on the bench frames, the numpy version cost ~0.3 ms per domain, almost all of it call
 overhead (``maximum_filter1d``, ``_span_m``'s ``flatnonzero`` / ``searchsorted``); the kernel
 takes a few microseconds.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.1: the domains whose top profiles are read (the
+       head rule is this project's, see ``docs/pipeline.md``).
 """
 
 from __future__ import annotations

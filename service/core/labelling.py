@@ -16,6 +16,14 @@ The edge test is the one of the numpy labelling this kernel replaced, in float32
 pixels of one row, which share ``kv`` (``y = kv z``), ``dx^2 + (1 + kv^2) dz^2``; for two of
 one column ``dy^2 + (1 + ku^2) dz^2``.  ``tests/test_labelling.py`` checks the partition
 against a pixel-by-pixel flood fill in float64, and heights and statistics against numpy.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.1: labelling of the depth image into domains whose
+       neighbouring pixels differ by at most 50 mm.
+.. [2] The paper's ref. [12], O. Hori, Labeling, in *Digital Image Processing*, CG-ARTS, 2004, pp.
+       181-182.
 """
 
 from __future__ import annotations

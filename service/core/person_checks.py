@@ -25,6 +25,12 @@ frames of ``../shared/data`` (every gated domain of the labelled set, 60 people 
 
 A domain failing a check is set aside like one the size gate drops; the reason is kept
 (``Segmentation.set_aside``) for the evaluation's stage attribution.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.1: the size gate these checks follow (the checks
+       are this project's, see ``docs/pipeline.md``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,11 @@
-"""The result types shared by the detector, the service, the CLI and the client."""
+"""The result types shared by the detector, the service, the CLI and the client.
+
+References
+----------
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §5.2: what each domain reports (membership, eq 8;
+       contour).
+"""
 
 from __future__ import annotations
 
