@@ -61,17 +61,18 @@ implementation keeps the standard conversion (sRGB, D65, kL = kC = kH = 1).
 
 References
 ----------
-- "Human Detection by Fourier descriptors and Fuzzy Color Histograms with Fuzzy c-means method"
-  (the paper in ``paper.md``), §3 eq 8 and §4.1.
-- G. Sharma, W. Wu, E. N. Dalal, "The CIEDE2000 color-difference formula: Implementation
-  notes, supplementary test data, and mathematical observations", Color Res. Appl. 30(1):21-30,
-  2005.
-- IEC 61966-2-1:1999, Multimedia systems and equipment - Colour measurement and management -
-  Part 2-1: Default RGB colour space - sRGB.
-- J. C. Bezdek, R. Ehrlich, W. Full, "FCM: The fuzzy c-means clustering algorithm", Computers &
-  Geosciences 10(2-3):191-203, 1984.
-- J. Han, K.-K. Ma, "Fuzzy color histogram and its use in color image retrieval", IEEE Trans.
-  Image Processing 11(8):944-952, 2002.
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §3 eq 8 and §4.1: the fuzzy colour histogram over 13
+       categorical colours with CIEDE2000.
+.. [2] G. Sharma, W. Wu, E. N. Dalal, "The CIEDE2000 color-difference formula: Implementation
+       notes, supplementary test data, and mathematical observations", Color Res. Appl.
+       30(1):21-30, 2005.
+.. [3] IEC 61966-2-1:1999, Multimedia systems and equipment - Colour measurement and management -
+       Part 2-1: Default RGB colour space - sRGB.
+.. [4] J. C. Bezdek, R. Ehrlich, W. Full, "FCM: The fuzzy c-means clustering algorithm", Computers &
+       Geosciences 10(2-3):191-203, 1984.
+.. [5] J. Han, K.-K. Ma, "Fuzzy color histogram and its use in color image retrieval", IEEE Trans.
+       Image Processing 11(8):944-952, 2002.
 """
 
 from __future__ import annotations

@@ -12,7 +12,10 @@ an estimator; `class_membership` adds up several prototypes per class.
 
 References
 ----------
-.. [1] J. C. Bezdek, R. Ehrlich and W. Full, "FCM: The fuzzy c-means clustering algorithm",
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §3.3 and §5.1, eqs 4-9: fuzzy c-means, its
+       memberships (eq 8) and the classifier.
+.. [2] J. C. Bezdek, R. Ehrlich and W. Full, "FCM: The fuzzy c-means clustering algorithm",
        Computers & Geosciences 10(2-3), pp. 191-203, 1984.
 """
 

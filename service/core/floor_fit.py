@@ -113,8 +113,11 @@ empty_lab worse.
 
 References
 ----------
-D. Nistér, "Preemptive RANSAC for live structure and motion estimation", ICCV 2003.
-M. A. Fischler and R. C. Bolles, "Random sample consensus", Comm. ACM 24(6), 1981.
+.. [1] The paper, ``../shared/paper.md``: *Human Detection by Fourier descriptors and Fuzzy Color
+       Histograms with Fuzzy c-means method*, §2.1: the floor the paper removes, which it assumes known (the
+       fit is this project's, see ``docs/pipeline.md``).
+.. [2] D. Nistér, "Preemptive RANSAC for live structure and motion estimation", ICCV 2003.
+.. [3] M. A. Fischler and R. C. Bolles, "Random sample consensus", Comm. ACM 24(6), 1981.
 """
 
 from __future__ import annotations
