@@ -7,10 +7,11 @@
    builds its colour table in the background when no target needed it already
    (``service.pipeline.warm_colour_table``: 0.9 s that readiness no longer waits for;
    detection without targets never reads it, an early enrolment waits for it), and
-   the target registry (``service.targets.TargetRegistry``), which replaces ``state.detector``
-   (and the Zenoh front end's) each time a target is enrolled or deleted and holds the recently
-   detected frames (``service.recent.RecentFrames``, ``enrol_cache_*`` settings) that HTTP and
-   Zenoh detections fill for enrolment by reference,
+   the target registry (``service.targets.TargetRegistry``), the one holder of the current
+   detector (replaced each time a target is enrolled or deleted; the HTTP routes and the front
+   ends read ``registry.detector`` per request or frame) and of the recently detected frames
+   (``service.recent.RecentFrames``, ``enrol_cache_*`` settings) that HTTP and Zenoh
+   detections fill for enrolment by reference,
 2. with ``detect_processes`` > 0, spawns the detection processes
    (``service.processes.DetectionProcesses``, each loading its own detector; a registry
    listener bumps their target-set version after each enrolment), before any Zenoh session,
@@ -38,7 +39,7 @@ import os
 import time
 from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI
 
@@ -55,6 +56,9 @@ from service.memory import freeze_startup_objects, keep_freed_heap
 from service.metrics import ServiceMetrics
 from service.pipeline import warm_colour_table
 from service.settings import Settings
+
+if TYPE_CHECKING:
+    from service.targets import TargetRegistry
 
 __all__ = ["JsonFormatter", "configure_logging", "create_app", "run"]
 
@@ -76,7 +80,7 @@ def _state_dir(settings: Settings) -> Path:
     return settings.state_dir or default_state_dir()
 
 
-def _load_targets(settings: Settings, detector: Detector) -> Any:
+def _load_targets(settings: Settings, detector: Detector) -> TargetRegistry:
     from service.recent import RecentFrames
     from service.targets import TargetRegistry
 
@@ -112,12 +116,11 @@ def _start_zenoh(state: ServiceState) -> Any:
             "the Zenoh front end (service/zenoh_front/) is not installed; run with --no-zenoh "
             "(FCM_PEOPLE_ZENOH_ENABLED=false) for HTTP only"
         ) from None
-    assert state.detector is not None
+    assert state.targets is not None
     front = ZenohFront(
-        state.detector,
+        state.targets,
         state.settings,
         state.metrics,
-        targets=state.targets,
         processes=state.processes,
         live=state.live,
     )
@@ -129,12 +132,12 @@ def _start_ros2(state: ServiceState) -> Any:
     from service.ros2 import Ros2Front, Ros2Options
 
     front = state.zenoh
+    assert state.targets is not None
     return Ros2Front(
         front.session,
-        state.detector,
+        state.targets,
         Ros2Options.from_settings(state.settings),
         state.metrics,
-        targets=state.targets,
         processes=state.processes,
         floors=front.floors,
     ).start()
@@ -149,13 +152,11 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     detector = app.state.preloaded or await asyncio.to_thread(_load_detector, settings)
     app.state.preloaded = None
     warm_colour_table(detector)  # in the background: neither detection nor readiness waits for it
-    state.targets = await asyncio.to_thread(_load_targets, settings, detector)
-    state.targets.add_listener(lambda new: setattr(state, "detector", new))
-    state.detector = detector
+    state.targets = registry = await asyncio.to_thread(_load_targets, settings, detector)
     if settings.detect_processes > 0:  # spawned before the Zenoh session is opened (never fork after)
         state.processes = await asyncio.to_thread(_start_processes, settings)
         state.processes.targets_changed(detector)  # the workers take exactly the parent's targets
-        state.targets.add_listener(state.processes.targets_changed)
+        registry.add_listener(state.processes.targets_changed)
     state.pool = DetectionPool(settings.workers, settings.max_inflight)
     state.live = LiveBoard(
         max_robots=settings.view_max_robots,
@@ -193,7 +194,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if state.zenoh is not None:
             await asyncio.to_thread(state.zenoh.close)
             state.zenoh = None
-        pool, state.pool, state.detector, state.targets = state.pool, None, None, None
+        pool, state.pool, state.targets = state.pool, None, None
         processes, state.processes = state.processes, None
         live, state.live = state.live, None
         if live is not None:

@@ -33,6 +33,7 @@ from servers import ThreadServer, copy_models, free_port
 from client import wire
 from client.enrolment import encode_enrolment
 from service import cli
+from service.api.state import ServiceState
 from service.app import create_app
 from service.core.detector import Detector
 from service.core.frame import Frame
@@ -285,6 +286,27 @@ def test_a_failed_write_leaves_the_previous_profile(
     assert registry.detector is current and (models_dir / "targets" / "white.json").read_bytes() == before
 
 
+def test_the_registry_is_the_one_holder_of_the_current_detector(
+    detector: Detector, depth_frame: Frame, person_mask: np.ndarray, models_dir: Path
+) -> None:
+    """A front end and the HTTP state read ``registry.detector``: the frame after an enrolment
+    or a deletion is detected with the new target set; a front end given a detector keeps it."""
+    frame = replace(depth_frame, color=np.full((*depth_frame.shape, 3), 200, np.uint8), frame_id="f")
+    registry = _registry(detector, models_dir)
+    settings = Settings()
+    front, fixed = ZenohFront(registry, settings), ZenohFront(detector, settings)  # no session
+    state = ServiceState(settings=settings, targets=registry)
+    registry.enrol("white", [Example(frame, person_mask)])
+    assert front.detector is state.detector is registry.detector and "white" in registry.detector.targets
+    result, _ = front._detect(_wire(frame), "r1")
+    assert any("white" in d["targets"] for d in json.loads(result)["domains"])
+    registry.delete("white")
+    assert front.detector is state.detector is registry.detector and not registry.detector.targets
+    result, _ = front._detect(_wire(frame), "r1")
+    assert not any(d["targets"] for d in json.loads(result)["domains"])
+    assert fixed.detector is detector
+
+
 def test_enrolment_payload_round_trip_and_errors(depth_frame: Frame, person_mask: np.ndarray) -> None:
     frame = replace(depth_frame, color=np.zeros((*depth_frame.shape, 3), np.uint8), frame_id="f")
     data = encode_enrolment(
@@ -445,7 +467,7 @@ def test_zenoh_enrolment_while_frames_flow(
     options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
     frame, later = paint(TARGET), paint(TARGET_LATER, 1)
     results: queue.Queue[dict[str, Any]] = queue.Queue()
-    with ZenohFront(detector, options, targets=registry) as front:
+    with ZenohFront(registry, options) as front:
         conf = zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)
         with zenoh.open(conf) as robot:
             robot.declare_subscriber(
@@ -694,7 +716,7 @@ def test_zenoh_enrol_by_reference_from_a_robots_frames(
     registry = TargetRegistry.create(detector, state_dir=models_dir, recent=RecentFrames(4))
     options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
     results: queue.Queue[dict[str, Any]] = queue.Queue()
-    with ZenohFront(detector, options, targets=registry):
+    with ZenohFront(registry, options):
         conf = zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)
         with zenoh.open(conf) as robot:
             robot.declare_subscriber(

@@ -26,18 +26,17 @@ State = Annotated[ServiceState, Depends(get_state)]
 
 
 def get_detector(state: State) -> Detector:
-    if state.detector is None:
-        raise ServiceFault(ErrorCode.NOT_READY, f"not ready: {state.not_ready_reason}")
-    return state.detector
+    """The registry's current detector, read once for the request."""
+    return get_targets(state).detector
 
 
 ReadyDetector = Annotated[Detector, Depends(get_detector)]
 
 
 def get_targets(state: State) -> TargetRegistry:
-    if state.detector is None or state.targets is None:
+    registry = state.targets
+    if registry is None:
         raise ServiceFault(ErrorCode.NOT_READY, f"not ready: {state.not_ready_reason}")
-    registry: TargetRegistry = state.targets
     return registry
 
 

@@ -30,9 +30,10 @@ async def healthz() -> Health:
 )
 async def readyz(state: State) -> Ready:
     reason = state.readiness()
-    if reason is not None or state.detector is None:
+    detector = state.detector
+    if reason is not None or detector is None:
         raise ServiceFault(ErrorCode.NOT_READY, f"not ready: {reason}")
-    names = [state.detector.shape_model.name, *sorted(state.detector.targets)]
+    names = [detector.shape_model.name, *sorted(detector.targets)]
     return Ready(models=names, zenoh="up" if state.settings.zenoh_enabled else "disabled")
 
 

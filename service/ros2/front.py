@@ -54,6 +54,7 @@ from client.ros_images import (
     image_to_rgb,
     stamp_ns,
 )
+from service.core.detector import Detector
 from service.core.frame import FloorPlane, Frame, FrameError, Intrinsics
 from service.errors import fault_of
 from service.pipeline import run_detection
@@ -69,6 +70,7 @@ from service.ros2.messages import (
     encode,
     typestore,
 )
+from service.targets import FixedDetector, TargetRegistry
 from service.zenoh_front import LatestFrameSlots, Offer
 
 __all__ = ["Ros2Front"]
@@ -119,30 +121,29 @@ class Ros2Front:
     ----------
     session : zenoh.Session
         The service's session (``ZenohFront.session``); the front end never closes it.
-    detector : Detector
-        Swapped by :meth:`set_detector` (a ``TargetRegistry`` listener when ``targets`` is given).
+    source : TargetRegistry or Detector
+        As :class:`service.zenoh_front.ZenohFront` takes it: a registry is read once per frame
+        (and keeps the recent frames), a detector is used as it is.
     options : Ros2Options
     metrics : ServiceMetrics, optional
-    targets, processes, floors
+    processes, floors
         As :class:`service.zenoh_front.ZenohFront` takes them (its ``floors`` can be shared).
     """
 
     def __init__(
         self,
         session: zenoh.Session,
-        detector: Any,
+        source: TargetRegistry | Detector,
         options: Ros2Options,
         metrics: Any = None,
         *,
-        targets: Any = None,
         processes: Any = None,
         floors: Any = None,
     ) -> None:
         self.session = session
-        self.detector = detector
+        self._source = source if isinstance(source, TargetRegistry) else FixedDetector(source)
         self.options = options
         self.metrics = metrics
-        self.targets = targets
         self.processes = processes
         self.floors = floors
         self.store = typestore(options.distro)
@@ -159,11 +160,11 @@ class Ros2Front:
         self._discovery: Any = None
         self._discovered: dict[str, str] = {}  # namespace -> robot name
         self.stats: dict[str, int] = {"frames": 0, "published": 0, "dropped": 0}
-        if targets is not None:
-            targets.add_listener(self.set_detector)
 
-    def set_detector(self, detector: Any) -> None:
-        self.detector = detector
+    @property
+    def detector(self) -> Detector:
+        """The detector the next frame is detected with."""
+        return self._source.detector
 
     # -- life cycle --------------------------------------------------------------------------
 
@@ -524,12 +525,13 @@ class Ros2Front:
         except FrameError as exc:
             self._report(robot, "bad_frame", f"{exc}; frame dropped")
             return
+        source = self._source
         try:
             outcome = run_detection(
                 lambda: frame,
                 name,
-                detector=self.detector,
-                recent=None if self.targets is None else self.targets.recent,
+                detector=source.detector,  # read once: an enrolment may swap it
+                recent=source.recent,
                 processes=self.processes,
                 max_bytes=self.options.max_frame_bytes,
                 max_pixels=self.options.max_frame_pixels,

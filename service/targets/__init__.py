@@ -38,7 +38,8 @@ The running set (:class:`TargetRegistry`)
 Enrolments and deletions are serialised by a lock.  Each builds a *new*
 :class:`~service.core.detector.Detector` (``with_targets``: shape model and colour table
 shared), writes or removes the profile file atomically, and only then publishes the new
-detector to its listeners (the HTTP state and the Zenoh front end swap one reference).  A
+detector (:attr:`TargetRegistry.detector`, the one reference the HTTP routes and the front
+ends read per frame; listeners, such as the detection processes, are then called).  A
 detection that started before the swap finishes with the old detector; the next one sees the
 new target.  Any failure before the swap leaves the previous profile and detector in place.
 
@@ -76,7 +77,13 @@ from service.targets.negatives import (
 )
 from service.targets.payloads import decode_enrolment, decode_mask
 from service.targets.references import FrameRef, enrol_by_reference, parse_references
-from service.targets.registry import TargetRegistry, enrolment_to_dict, profile_summary, target_info
+from service.targets.registry import (
+    FixedDetector,
+    TargetRegistry,
+    enrolment_to_dict,
+    profile_summary,
+    target_info,
+)
 
 __all__ = [
     "DEFAULT_THRESHOLD",
@@ -85,6 +92,7 @@ __all__ = [
     "EnrolmentError",
     "EnrolmentResult",
     "Example",
+    "FixedDetector",
     "FrameRef",
     "GenericNegatives",
     "TargetRegistry",

@@ -74,13 +74,29 @@ def enrolment_to_dict(result: EnrolmentResult) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
+class FixedDetector:
+    """A detector that never changes, where there is no registry (a front end in a test or a
+    bench): what a front end reads of a :class:`TargetRegistry`, ``detector`` and ``recent``."""
+
+    __slots__ = ("detector",)
+
+    recent: RecentFrames | None = None
+
+    def __init__(self, detector: Detector) -> None:
+        self.detector = detector
+
+
 class TargetRegistry:
     """The service's current detector and its enrolled targets (``<state>/targets/*.json``).
 
+    The registry is the one holder of the current detector: the front ends and the HTTP
+    routes read :attr:`detector` once per frame, so the frame after an enrolment or deletion
+    is detected with the new target set while frames in flight finish with the old one.
     ``listeners`` are called with each new detector, after its profile file is written (or
-    removed), under the registry's lock, so they see the detectors in order.  Targets that did
-    not come from ``targets/`` (a ``--target`` file, ``target-default.json``) are *fixed*:
-    they cannot be replaced or deleted at run time (``conflict``).
+    removed), under the registry's lock, so they see the detectors in order (the detection
+    processes take the new targets this way).  Targets that did not come from ``targets/`` (a
+    ``--target`` file, ``target-default.json``) are *fixed*: they cannot be replaced or
+    deleted at run time (``conflict``).
     """
 
     def __init__(
@@ -122,6 +138,7 @@ class TargetRegistry:
 
     @property
     def detector(self) -> Detector:
+        """The current detector (one reference, replaced, never mutated, on each change)."""
         return self._detector
 
     def add_listener(self, listener: Callable[[Detector], None]) -> None:

@@ -31,8 +31,8 @@ checks as ``/v1/detect``'s.  By reference, the payload is ``{"examples": [{"robo
 "domain_id"}, ...], "negatives": [...], "threshold": t}`` naming domains of frames the service
 detected recently: every frame with a frame id that comes in on ``<prefix>/<robot>/frame`` or
 ``.../detect`` is kept under ``<robot>`` (``service.recent``; robot ``http`` holds the HTTP
-detections).  The registry publishes each new detector to the front end
-(``set_detector``): the next frame is detected with the new target set.
+detections).  The front end reads the registry's current detector once per frame: the frame
+after an enrolment is detected with the new target set.
 
 Concurrency
 -----------

@@ -20,6 +20,7 @@ from service.core.detector import Detector
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.floor_tracker import FloorTracker
 from service.pipeline import run_detection
+from service.targets import FixedDetector, TargetRegistry
 
 from .options import WILDCARD_CHARS, ZenohOptions
 from .replies import JSON, drop, error_payload, reply_err
@@ -79,14 +80,17 @@ class ZenohFront:
 
     Parameters
     ----------
-    detector : Detector
-        Shared by every worker (it is thread-safe and holds no per-frame state).
+    source : TargetRegistry or Detector
+        Where the detector comes from.  A :class:`~service.targets.TargetRegistry` (the
+        service's) is read once per frame (``registry.detector``: the frame after an enrolment
+        is detected with the new target set), keeps the recent frames for enrolment by
+        reference and enables the targets queryable.  A :class:`Detector` is used as it is
+        (a front end without targets, in tests and benches).  Either is shared by every
+        worker (a detector is thread-safe and holds no per-frame state).
     settings : service.settings.Settings or ZenohOptions
         Zenoh mode, endpoints, config file, key prefix and limits.
     metrics : ServiceMetrics, optional
         ``frame_received``, ``frame_dropped``, ``error`` and ``result_published`` are called.
-    targets : service.targets.TargetRegistry, optional
-        Enables the enrolment queryable; the front end subscribes to its detector changes.
     processes : service.processes.DetectionProcesses, optional
         Detect in these worker processes (started before the session is opened) instead of
         in the worker threads; the threads then only wait for them.
@@ -98,16 +102,20 @@ class ZenohFront:
 
     def __init__(
         self,
-        detector: Detector,
+        source: TargetRegistry | Detector,
         settings: Any,
         metrics: _Metrics | None = None,
         *,
-        targets: Any = None,
         processes: Any = None,
         floors: FloorTracker | None = None,
         live: Any = None,
     ) -> None:
-        self.detector = detector
+        targets: TargetRegistry | None = None
+        self._source: TargetRegistry | FixedDetector
+        if isinstance(source, TargetRegistry):
+            self._source = targets = source
+        else:
+            self._source = FixedDetector(source)
         self.live = live
         self.processes = processes  # service.processes.DetectionProcesses, or None: detect here
         self.options = ZenohOptions.from_settings(settings)
@@ -129,8 +137,6 @@ class ZenohFront:
                 targets, self.options, self._count_error, lambda: self._count("queries_answered")
             )
         )
-        if targets is not None:
-            targets.add_listener(self.set_detector)
         self.stats = FrontStats()
         self._stats_lock = threading.Lock()
         self._slots = LatestFrameSlots(self.options.max_robots)
@@ -143,10 +149,10 @@ class ZenohFront:
         self._started = False
         self._closing = threading.Event()
 
-    def set_detector(self, detector: Detector) -> None:
-        """Use ``detector`` from the next frame on (one reference swap; frames in flight finish
-        with the one they started with)."""
-        self.detector = detector
+    @property
+    def detector(self) -> Detector:
+        """The detector the next frame is detected with."""
+        return self._source.detector
 
     # -- keys --------------------------------------------------------------------------------
 
@@ -393,12 +399,13 @@ class ZenohFront:
         Detection goes through :func:`service.pipeline.run_detection` (in this thread, or in
         a detection process when the front end was given ``processes``).
         """
+        source = self._source
         try:
             outcome = run_detection(
                 data,
                 robot,
-                detector=self.detector,  # read once: an enrolment may swap it
-                recent=None if self.targets is None else self.targets.recent,
+                detector=source.detector,  # read once: an enrolment may swap it
+                recent=source.recent,
                 processes=self.processes,
                 max_bytes=self.options.max_frame_bytes,
                 max_pixels=self.options.max_frame_pixels,
