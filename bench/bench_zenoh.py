@@ -33,6 +33,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -93,14 +94,14 @@ def serve(endpoint: str, workers: int, null: bool, processes: int = 0, heap_pad:
     from service.core.loading import load_detector
     from service.memory import freeze_startup_objects, keep_freed_heap
     from service.processes import DetectionProcesses
+    from service.settings import Settings
     from service.zenoh_front import ZenohFront, ZenohOptions
 
     if heap_pad:
         keep_freed_heap()  # as ``fcm-people serve`` does (its worker processes do it themselves)
     detector: Any = NullDetector() if null else load_detector()
-    options = ZenohOptions(
-        mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, workers=workers, query_workers=1
-    )
+    settings = Settings(zenoh_mode="peer", zenoh_listen=[endpoint], workers=workers)
+    options = replace(ZenohOptions.from_settings(settings, config_overrides=NO_SCOUTING), query_workers=1)
     pool = None if null or processes < 1 else DetectionProcesses(processes).start()  # before the session
     if pool is not None:
         pool.targets_changed(detector)  # the workers detect with exactly this detector's targets

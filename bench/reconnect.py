@@ -31,6 +31,7 @@ from servers import free_port  # noqa: E402
 import client.zenoh_sender as zs  # noqa: E402
 from client.errors import ClientError  # noqa: E402
 from service.core.loading import load_detector  # noqa: E402
+from service.settings import Settings  # noqa: E402
 from service.zenoh_front import ZenohFront, ZenohOptions  # noqa: E402
 
 NO_MULTICAST = {"scouting/multicast/enabled": False}
@@ -77,7 +78,8 @@ def run_pairing(service_mode: str, robot_mode: str, rounds: int, down: float) ->
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     frame = base_frames()[0]
     router, _ = start_router(endpoint)
-    options = ZenohOptions(mode=service_mode, connect=(endpoint,), config_overrides=NO_MULTICAST)
+    settings = Settings(zenoh_mode=service_mode, zenoh_connect=[endpoint])
+    options = ZenohOptions.from_settings(settings, config_overrides=NO_MULTICAST)
     out: dict[str, list[float]] = {"query": [], "pub": []}
     with ZenohFront(load_detector(), options) as front:
         del front

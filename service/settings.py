@@ -119,6 +119,13 @@ class Settings(BaseSettings):
     body_timeout_s: float = Field(
         30.0, gt=0, le=600, description="longest wait for a request body (a stalled client holds a place)"
     )
+    max_robots: int = Field(
+        32,
+        ge=1,
+        le=4096,
+        description="robots served at once: Zenoh robots with a frame pending or in flight (a frame "
+        "from one more is refused: too_many_robots), ROS 2 robots discovered",
+    )
     # workers, measured (bench/bench_zenoh.py --seconds 15 --throughput-seconds 15 --workers W,
     # two runs each way, alternating, office1 with colour, detection in the threads): with W = 1
     # against W = 2, 4 robots closed loop 67.8 / 78.4 against 70.0 / 69.5 results/s, service

@@ -35,10 +35,20 @@ from typing import Any
 import httpx
 import uvicorn
 
-__all__ = ["ServeProcess", "ThreadServer", "copy_models", "free_port", "run_cli", "zenoh_config_file"]
+__all__ = [
+    "NO_SCOUTING",
+    "ServeProcess",
+    "ThreadServer",
+    "copy_models",
+    "free_port",
+    "front_options",
+    "run_cli",
+    "zenoh_config_file",
+]
 
 REPO = Path(__file__).resolve().parents[1]
 HOST = "127.0.0.1"
+NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
 
 
 def copy_models(folder: Path) -> Path:
@@ -76,6 +86,19 @@ def peer_settings(models_dir: Path, endpoint: str, folder: Path, **overrides: An
         "enrol_cache_frames": 8,
     }
     return Settings(**{**fields, **overrides})
+
+
+def front_options(endpoint: str, *, mode: str = "peer", **settings: Any) -> Any:
+    """``ZenohOptions`` of a Zenoh front end built in a test, from ``Settings`` as the service's
+    are: a peer listening on ``endpoint`` (``mode="client"``: a client connecting to it), scouting
+    off; ``settings`` are other ``Settings`` fields (``workers=2``, ``floor_tracking=False``)."""
+    from service.settings import Settings
+    from service.zenoh_front import ZenohOptions
+
+    where = {"zenoh_connect": [endpoint]} if mode == "client" else {"zenoh_listen": [endpoint]}
+    return ZenohOptions.from_settings(
+        Settings(zenoh_mode=mode, **where, **settings), config_overrides=NO_SCOUTING
+    )
 
 
 def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:

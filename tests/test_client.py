@@ -21,7 +21,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from servers import ThreadServer
+from servers import ThreadServer, front_options
 
 from client import wire
 from client.capture import (
@@ -570,14 +570,12 @@ def _free_endpoint() -> str:
 @pytest.fixture(scope="module")
 def zenoh_service() -> Iterator[str]:
     from service.core.loading import load_detector
-    from service.zenoh_front import ZenohFront, ZenohOptions
+    from service.zenoh_front import ZenohFront
 
     endpoint = _free_endpoint()
     # every frame fitted on its own, as the CLI the results are compared with (robots here send
     # the same frame again and again: a tracked floor would be the prior of the next fit)
-    options = ZenohOptions(
-        mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, floor_tracking=False
-    )
+    options = front_options(endpoint, floor_tracking=False)
     with ZenohFront(load_detector(), options):
         yield endpoint
 

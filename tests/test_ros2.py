@@ -15,6 +15,7 @@ import queue
 import socket
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ pytest.importorskip("rosbags")
 
 import zenoh
 from fixture_frames import OFFICE_INTRINSICS, office_frame, person_frame
+from servers import front_options
 
 from client.ros_images import (
     ApproximateSync,
@@ -44,7 +46,8 @@ from service.ros2 import (
 )
 from service.ros2.config import DEFAULT_TOPICS, parse_robot, robots_from_file
 from service.ros2.messages import DETECTIONS_TYPE, DOMAINS_TYPE, decode, encode, typestore
-from service.zenoh_front import ZenohFront, ZenohOptions, zenoh_config
+from service.settings import Settings
+from service.zenoh_front import ZenohFront, zenoh_config
 
 pytestmark = pytest.mark.integration  # starts servers, sessions or commands
 
@@ -247,16 +250,15 @@ def detector() -> Any:
 def service(detector: Any) -> Iterator[tuple[str, Ros2Front, Recorder]]:
     endpoint = free_endpoint()
     metrics = Recorder()
-    options = ZenohOptions(
-        mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, floor_tracking=False
-    )
+    options = front_options(endpoint, floor_tracking=False)
     robots = (
         parse_robot("tb4=/robot1", dict(DEFAULT_TOPICS)),
         parse_robot("bare=/robot2", {**DEFAULT_TOPICS, "color_topic": None}),  # depth only
     )
     with ZenohFront(detector, options, metrics) as front:
         assert front.session is not None
-        ros2 = Ros2Front(front.session, detector, Ros2Options(robots=robots, slop_s=0.01), metrics)
+        ros2_options = replace(Ros2Options.from_settings(Settings(ros2_slop_s=0.01)), robots=robots)
+        ros2 = Ros2Front(front.session, detector, ros2_options, metrics)
         with ros2:
             yield endpoint, ros2, metrics
 
@@ -436,9 +438,7 @@ def test_bad_input_is_logged_never_fatal(
 
 def test_robots_are_discovered_from_liveliness(detector: Any) -> None:
     endpoint = free_endpoint()
-    options = ZenohOptions(
-        mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, floor_tracking=False
-    )
+    options = front_options(endpoint, floor_tracking=False)
     with (
         ZenohFront(detector, options) as front,
         zenoh.open(zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)) as peer,
@@ -458,7 +458,8 @@ def test_robots_are_discovered_from_liveliness(detector: Any) -> None:
             qos="2::,5:,:,:,,",
         )
         token = peer.liveliness().declare_token(camera)
-        with Ros2Front(front.session, detector, Ros2Options(discover=True)) as ros2:
+        discover = Ros2Options.from_settings(Settings(ros2_discover=True))
+        with Ros2Front(front.session, detector, discover) as ros2:
             deadline = time.monotonic() + WAIT
             while "robot3" not in ros2.robots and time.monotonic() < deadline:
                 time.sleep(0.02)
@@ -468,7 +469,6 @@ def test_robots_are_discovered_from_liveliness(detector: Any) -> None:
 
 def test_settings_and_serve_flags() -> None:
     from service.cli import build_parser
-    from service.settings import Settings
 
     settings = Settings(ros2="tb4=/robot1,tb5", ros2_color_topic="", zenoh_enabled=True)
     opts = Ros2Options.from_settings(settings)

@@ -25,7 +25,7 @@ import pytest
 pytest.importorskip("rosbags")
 
 from fixture_frames import FIXTURES, OFFICE_INTRINSICS, office_frame
-from servers import zenoh_config_file
+from servers import front_options, zenoh_config_file
 
 from client.capture import open_source
 from client.capture.rosbag import RosbagSource
@@ -38,7 +38,6 @@ pytestmark = pytest.mark.integration  # starts servers, sessions or commands
 DEPTH = "/camera/camera/aligned_depth_to_color/image_raw"
 COLOR = "/camera/camera/color/image_raw"
 INFO = "/camera/camera/aligned_depth_to_color/camera_info"
-NO_SCOUTING = {"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
 PERIOD_NS = 33_333_333
 
 
@@ -181,15 +180,13 @@ def test_pacing_missing_topics_and_camera_info(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def zenoh_service() -> Iterator[str]:
     from service.core.loading import load_detector
-    from service.zenoh_front import ZenohFront, ZenohOptions
+    from service.zenoh_front import ZenohFront
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     # every frame fitted on its own, as the CLI the results are compared with
-    options = ZenohOptions(
-        mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, floor_tracking=False
-    )
+    options = front_options(endpoint, floor_tracking=False)
     with ZenohFront(load_detector(), options):
         yield endpoint
 

@@ -28,7 +28,7 @@ import httpx
 import numpy as np
 import pytest
 import zenoh
-from servers import ThreadServer, copy_models, free_port
+from servers import ThreadServer, copy_models, free_port, front_options
 
 from client import wire
 from client.enrolment import encode_enrolment
@@ -56,7 +56,7 @@ from service.targets import (
     shipped_generic_negatives,
     train_target,
 )
-from service.zenoh_front import ZenohFront, ZenohOptions, zenoh_config
+from service.zenoh_front import ZenohFront, zenoh_config
 
 pytestmark = pytest.mark.integration  # starts servers, sessions or commands
 
@@ -464,7 +464,7 @@ def test_zenoh_enrolment_while_frames_flow(
 ) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     registry = _registry(detector, models_dir)
-    options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
+    options = front_options(endpoint)
     frame, later = paint(TARGET), paint(TARGET_LATER, 1)
     results: queue.Queue[dict[str, Any]] = queue.Queue()
     with ZenohFront(registry, options) as front:
@@ -714,7 +714,7 @@ def test_zenoh_enrol_by_reference_from_a_robots_frames(
 ) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     registry = TargetRegistry.create(detector, state_dir=models_dir, recent=RecentFrames(4))
-    options = ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING)
+    options = front_options(endpoint)
     results: queue.Queue[dict[str, Any]] = queue.Queue()
     with ZenohFront(registry, options):
         conf = zenoh_config(mode="peer", connect=[endpoint], overrides=NO_SCOUTING)

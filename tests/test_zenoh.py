@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 import zenoh
 from fixture_frames import office_frame
+from servers import front_options
 
 from client import wire
 from service.core.detector import Detector
@@ -210,8 +211,9 @@ def endpoint() -> str:
     return f"tcp/127.0.0.1:{free_port()}"
 
 
-def peer_options(endpoint: str, **kwargs: Any) -> ZenohOptions:
-    return ZenohOptions(mode="peer", listen=(endpoint,), config_overrides=NO_SCOUTING, **kwargs)
+def peer_options(endpoint: str, **settings: Any) -> ZenohOptions:
+    front: ZenohOptions = front_options(endpoint, **settings)
+    return front
 
 
 @pytest.fixture()
@@ -272,7 +274,7 @@ def test_options_from_settings_and_prefix_checks(tmp_path: Path) -> None:
     assert json.loads(zenoh_config().get_json("mode")) == "peer"
     for bad in ("", "fcm/", "fcm/*", "a//b", "/fcm"):
         with pytest.raises(ValueError, match="prefix"):
-            ZenohOptions(prefix=bad)
+            Settings(key_prefix=bad)
 
 
 # --------------------------------------------------------------------------------------------
@@ -360,8 +362,7 @@ def test_config_file_and_settings_drive_the_session(
 
 def test_service_and_robot_as_clients_of_a_router(endpoint: str, detector: Detector, person: Frame) -> None:
     with open_session("router", listen=[endpoint]):
-        options = ZenohOptions(mode="client", connect=(endpoint,), config_overrides=NO_SCOUTING)
-        with ZenohFront(detector, options, RecordingMetrics()) as front:
+        with ZenohFront(detector, front_options(endpoint, mode="client"), RecordingMetrics()) as front:
             with open_session("client", connect=[endpoint]) as robot:
                 results = Results(robot, "fcm/r2/detections")
                 publisher = robot.declare_publisher(
@@ -420,7 +421,7 @@ def test_queries_beyond_the_backlog_get_busy(
     serve: Any, endpoint: str, detector: Detector, person: Frame
 ) -> None:
     gated = GatedDetector(detector)
-    options = peer_options(endpoint, query_workers=1, max_pending_queries=1)
+    options = peer_options(endpoint, workers=1, max_inflight=1)  # one query thread, a backlog of 1
     _, metrics = serve(gated, options)
     with open_session("peer", connect=[endpoint]) as robot:
         querier = robot.declare_querier("fcm/r4/detect", timeout=WAIT)
@@ -632,11 +633,13 @@ import zenoh
 from client import wire
 from service.core.io import frame_from_pcd
 from service.core.loading import load_detector
+from service.settings import Settings
 from service.zenoh_front import ZenohFront, ZenohOptions, zenoh_config
 
 ep = sys.argv[1] if len(sys.argv) > 1 else "{endpoint}"
 off = {{"scouting/multicast/enabled": False, "scouting/gossip/enabled": False}}
-front = ZenohFront(load_detector(), ZenohOptions(mode="peer", listen=(ep,), config_overrides=off))
+settings = Settings(zenoh_mode="peer", zenoh_listen=[ep])
+front = ZenohFront(load_detector(), ZenohOptions.from_settings(settings, config_overrides=off))
 front.start()
 frame = frame_from_pcd("tests/fixtures/person.pcd", frame_id="child")
 got = threading.Event()

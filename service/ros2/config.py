@@ -20,25 +20,30 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from service.ros2.keys import topic_name
-from service.ros2.messages import DISTROS
+from service.settings import Settings
 
 __all__ = ["DEFAULT_TOPICS", "Ros2Options", "Ros2Robot", "parse_robot", "robots_from_file"]
 
-DEFAULT_TOPICS = {
-    # realsense-ros 4.x (rs_launch.py with align_depth.enable:=true): depth registered to colour
-    "depth_topic": "camera/camera/aligned_depth_to_color/image_raw",
-    "color_topic": "camera/camera/color/image_raw",
-    "camera_info_topic": "camera/camera/aligned_depth_to_color/camera_info",
-    "detections_topic": "fcm_people/detections",
-    "domains_topic": "fcm_people/domains",
+_TOPIC_KEYS = ("depth_topic", "color_topic", "camera_info_topic", "detections_topic", "domains_topic")
+
+
+def _topics(settings: Settings) -> dict[str, str | None]:
+    """A robot's topics from the ``ros2_*_topic`` settings (an empty colour topic: none)."""
+    return {key: getattr(settings, f"ros2_{key}") or None for key in _TOPIC_KEYS}
+
+
+# the settings' defaults: realsense-ros 4.x (rs_launch.py with align_depth.enable:=true), depth
+# registered to colour
+DEFAULT_TOPICS: dict[str, str | None] = {
+    key: Settings.model_fields[f"ros2_{key}"].default for key in _TOPIC_KEYS
 }
 _NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-_FILE_KEYS = {"name", "namespace", *DEFAULT_TOPICS, "sensor_height", "pitch", "roll"}
+_FILE_KEYS = {"name", "namespace", *_TOPIC_KEYS, "sensor_height", "pitch", "roll"}
 
 
 @dataclass(frozen=True)
@@ -61,41 +66,36 @@ class Ros2Robot:
 
 @dataclass(frozen=True)
 class Ros2Options:
-    """What the ROS 2 front end runs with (from ``service.settings.Settings``)."""
+    """The ROS 2 part of :class:`service.settings.Settings`, the one source of its values.
 
-    robots: tuple[Ros2Robot, ...] = ()
-    domain_id: int = 0
-    distro: str = "jazzy"
-    slop_s: float = 0.05
-    color_timeout_s: float = 1.0
-    discover: bool = False
-    topics: dict[str, str | None] = field(default_factory=lambda: dict(DEFAULT_TOPICS))
+    Built by :meth:`from_settings` (the settings validate every value); there are no defaults
+    here but the two that are not settings, ``color_timeout_s`` and ``node_name``.  A test
+    gives robots of its own with ``dataclasses.replace(options, robots=...)``.
+    """
+
+    robots: tuple[Ros2Robot, ...]
+    domain_id: int
+    distro: str
+    slop_s: float
+    discover: bool
+    topics: dict[str, str | None]
+    workers: int
+    max_robots: int
+    max_frame_bytes: int
+    max_frame_pixels: int
+    color_timeout_s: float = 1.0  # colour silent this long while depth flows: depth alone
     node_name: str = "fcm_people"
-    workers: int = 1
-    max_robots: int = 32
-    max_frame_bytes: int = 16 * 1024 * 1024
-    max_frame_pixels: int = 4096 * 4096
 
     def __post_init__(self) -> None:
-        if self.distro not in DISTROS:
-            raise ValueError(f"ros2_distro must be one of {', '.join(DISTROS)}, got {self.distro!r}")
-        if not 0 <= self.domain_id <= 232:
-            raise ValueError(f"ROS domain id must be 0..232, got {self.domain_id}")
-        if not self.slop_s >= 0:
-            raise ValueError(f"ros2_slop_s must be >= 0, got {self.slop_s}")
         names = [r.name for r in self.robots]
         if len(set(names)) != len(names):
             raise ValueError(f"ROS 2 robot names must be unique, got {names}")
 
     @classmethod
-    def from_settings(cls, settings: Any) -> Ros2Options:
-        topics: dict[str, str | None] = {
-            "depth_topic": settings.ros2_depth_topic,
-            "color_topic": settings.ros2_color_topic or None,
-            "camera_info_topic": settings.ros2_camera_info_topic,
-            "detections_topic": settings.ros2_detections_topic,
-            "domains_topic": settings.ros2_domains_topic,
-        }
+    def from_settings(cls, settings: Settings) -> Ros2Options:
+        """The robots (``ros2`` and ``ros2_config``) on the ``ros2_*_topic`` settings, the ROS
+        domain and distribution; workers and frame limits as the Zenoh front end's."""
+        topics = _topics(settings)
         robots = [parse_robot(spec, topics) for spec in settings.ros2]
         if settings.ros2_config is not None:
             robots += robots_from_file(Path(settings.ros2_config), topics)
@@ -107,6 +107,7 @@ class Ros2Options:
             discover=settings.ros2_discover,
             topics=topics,
             workers=settings.workers,
+            max_robots=settings.max_robots,
             max_frame_bytes=settings.max_body_bytes,
             max_frame_pixels=settings.max_frame_pixels,
         )
@@ -162,7 +163,7 @@ def robots_from_file(path: Path, topics: dict[str, Any]) -> list[Ros2Robot]:
         unknown = set(entry) - _FILE_KEYS
         if unknown:
             raise ValueError(f"ros2_config: robot {entry['name']!r}: unknown keys {sorted(unknown)}")
-        merged = {**topics, **{k: v for k, v in entry.items() if k in DEFAULT_TOPICS}}
+        merged = {**topics, **{k: v for k, v in entry.items() if k in _TOPIC_KEYS}}
         pose = None
         if entry.get("sensor_height") is not None:
             pose = (

@@ -20,6 +20,7 @@ from service.core.detector import Detector
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.floor_tracker import FloorTracker
 from service.pipeline import run_detection
+from service.settings import Settings
 from service.targets import FixedDetector, TargetRegistry
 
 from .options import WILDCARD_CHARS, ZenohOptions
@@ -103,7 +104,7 @@ class ZenohFront:
     def __init__(
         self,
         source: TargetRegistry | Detector,
-        settings: Any,
+        settings: Settings | ZenohOptions,
         metrics: _Metrics | None = None,
         *,
         processes: Any = None,
