@@ -58,7 +58,7 @@ _DESCRIPTIONS = {
 
 
 class ErrorBody(BaseModel):
-    code: str = Field(description="stable machine-readable code", examples=["bad_frame"])
+    code: ErrorCode = Field(description="stable machine-readable code", examples=["bad_frame"])
     message: str = Field(description="what was wrong and what was expected")
 
 
