@@ -7,8 +7,10 @@ and detect queries, in their attachment).  Listing targets, health, readiness, m
 stay open.  A missing token is ``unauthorized`` (401), a wrong one ``forbidden`` (403).
 
 Without a token, target changes are open only on a front end that is loopback-only (HTTP bound
-to 127.0.0.1 / ::1; Zenoh listening and connecting on loopback endpoints only): elsewhere they
-are refused with ``forbidden``, and :func:`startup_warnings` says so when the service starts.
+to 127.0.0.1 / ::1; Zenoh listening on loopback endpoints only, connecting to none and with
+multicast scouting off: :func:`service.zenoh_front.options.loopback_only`, read from the
+session's own configuration): elsewhere they are refused with ``forbidden``, and the service says
+so when it starts (:func:`startup_warnings` for HTTP, the Zenoh front end for Zenoh).
 Tokens are compared in constant time (``hmac.compare_digest``).
 """
 
@@ -78,9 +80,4 @@ def startup_warnings(settings: Settings) -> list[str]:
             f"HTTP listens on {settings.host} without an API token: enrolling and deleting targets "
             "over HTTP is refused; set FCM_PEOPLE_API_TOKEN (or --api-token-file) to allow it"
         )
-    if not settings.zenoh_loopback:
-        warnings.append(
-            "Zenoh is reachable beyond loopback without an API token: enrolling and deleting targets "
-            "over Zenoh is refused; set FCM_PEOPLE_API_TOKEN (or --api-token-file) to allow it"
-        )
-    return warnings
+    return warnings  # Zenoh's is logged by the front end, which knows its session's configuration

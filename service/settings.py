@@ -317,16 +317,6 @@ class Settings(BaseSettings):
         """The HTTP server listens on a loopback address only."""
         return is_loopback(self.host)
 
-    @property
-    def zenoh_loopback(self) -> bool:
-        """The Zenoh session listens and connects on loopback endpoints only (and was given
-        some to listen on: zenoh's default listens on every interface).  Multicast scouting, set
-        in a config file, can still connect it to peers elsewhere: give a token on shared networks."""
-        if not self.zenoh_enabled:
-            return True
-        endpoints = [*self.zenoh_listen, *self.zenoh_connect]
-        return bool(self.zenoh_listen) and all(_endpoint_loopback(e) for e in endpoints)
-
     def zenoh_json5_overrides(self) -> list[tuple[str, str]]:
         """``(key, json5 value)`` pairs to ``insert_json5`` into the Zenoh config, as zenoh's tools do.
 

@@ -140,13 +140,8 @@ def test_without_a_token_target_changes_are_open_on_loopback_only() -> None:
 
     assert allowed(host="127.0.0.1") and allowed(host="::1") and allowed(host="localhost")
     assert not allowed(host="0.0.0.0") and not allowed(host="192.168.1.20")
-    assert Settings(zenoh_listen=["tcp/127.0.0.1:7447"]).zenoh_loopback
-    assert not Settings().zenoh_loopback  # zenoh's default listens on every interface
-    assert not Settings(
-        zenoh_listen=["tcp/127.0.0.1:7447"], zenoh_connect=["tcp/10.0.0.2:7447"]
-    ).zenoh_loopback
     warnings = startup_warnings(Settings(host="0.0.0.0"))
-    assert len(warnings) == 2 and all("FCM_PEOPLE_API_TOKEN" in w for w in warnings)
+    assert len(warnings) == 1 and all("FCM_PEOPLE_API_TOKEN" in w for w in warnings)
     assert startup_warnings(Settings(host="0.0.0.0", api_token=TOKEN)) == []
     assert startup_warnings(Settings(zenoh_enabled=False)) == []
 
@@ -179,3 +174,24 @@ def test_serve_refuses_a_bad_model_in_one_line(tmp_path: Path) -> None:
     (models / "shape-default.json").write_text(json.dumps(data))
     done = run_cli("serve", "--no-zenoh", "--port", str(free_port()), "--models", str(models))
     assert done.returncode == EXIT_BAD_MODEL and len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_zenoh_counts_as_loopback_only_when_nothing_off_this_machine_can_reach_it() -> None:
+    from client.zenoh_sender import zenoh_config
+    from service.zenoh_front.options import loopback_only
+
+    quiet = {"scouting/multicast/enabled": False}
+
+    def conf(**kwargs: object) -> object:
+        return zenoh_config(mode="peer", config_file=None, **kwargs)  # type: ignore[arg-type]
+
+    assert loopback_only(conf(listen=["tcp/127.0.0.1:7447"], connect=[], overrides=quiet))
+    assert loopback_only(conf(listen=["tcp/[::1]:7447"], connect=[], overrides=quiet))
+    # zenoh's default listens on every interface; multicast scouting finds peers on the network
+    assert not loopback_only(conf(listen=[], connect=[], overrides=quiet))
+    assert not loopback_only(conf(listen=["tcp/127.0.0.1:7447"], connect=[], overrides={}))
+    # a router, even on loopback, relays whatever reaches it
+    assert not loopback_only(
+        conf(listen=["tcp/127.0.0.1:7447"], connect=["tcp/127.0.0.1:7448"], overrides=quiet)
+    )
+    assert not loopback_only(conf(listen=["tcp/0.0.0.0:7447"], connect=[], overrides=quiet))

@@ -23,7 +23,7 @@ from service.pipeline import run_detection
 from service.settings import Settings
 from service.targets import FixedDetector, TargetRegistry
 
-from .options import WILDCARD_CHARS, ZenohOptions
+from .options import WILDCARD_CHARS, ZenohOptions, loopback_only
 from .replies import JSON, drop, error_payload, reply_err
 from .slots import LatestFrameSlots, Offer
 from .target_queries import TargetQueries, target_of
@@ -203,6 +203,16 @@ class ZenohFront:
                 config_file=opts.config_file,
                 overrides=opts.config_overrides,
             )
+            loopback = loopback_only(conf)
+            if self._targets is not None:
+                self._targets.loopback = loopback
+            if not loopback and opts.api_token is None and self._targets is not None:
+                log.warning(
+                    "Zenoh is reachable beyond this machine (it listens or connects off loopback, "
+                    "connects to a router, or multicast scouting is on) and no API token is set: "
+                    "enrolling and deleting targets over Zenoh is refused; set FCM_PEOPLE_API_TOKEN "
+                    "(or --api-token-file) to allow it"
+                )
             session = zenoh.open(conf)
             self._session = session
             _OPEN_FRONTS.add(self)

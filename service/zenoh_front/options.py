@@ -39,11 +39,9 @@ class ZenohOptions:
     max_frame_bytes: int
     max_frame_pixels: int
     floor_tracking: bool
-    # who may change targets (service.auth): the token, whether detection needs it too, and
-    # whether the session is loopback-only (without a token, the only case target changes are open)
+    # who may change targets (service.auth): the token, and whether detection needs it too
     api_token: str | None = field(repr=False)
     token_for_detect: bool
-    loopback: bool
     config_overrides: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -75,6 +73,25 @@ class ZenohOptions:
             floor_tracking=settings.floor_tracking,
             api_token=None if settings.api_token is None else settings.api_token.get_secret_value(),
             token_for_detect=settings.token_for_detect,
-            loopback=settings.zenoh_loopback,
             config_overrides=dict(config_overrides or {}),
         )
+
+
+def loopback_only(conf: Any) -> bool:
+    """Whether a session opened with the zenoh ``conf`` can be reached from this machine only: it
+    listens on loopback endpoints only (zenoh's default listens on every interface), connects to
+    none (a router, even one on loopback, relays whatever reaches it) and multicast scouting is
+    off (on by default, it finds peers and routers on the network)."""
+    import json
+
+    from service.settings import _endpoint_loopback
+
+    def endpoints(key: str) -> list[str]:
+        value = json.loads(conf.get_json(key))
+        if isinstance(value, dict):  # one list per mode
+            return [str(e) for v in value.values() for e in (v or [])]
+        return [str(e) for e in (value or [])]
+
+    listen, connect = endpoints("listen/endpoints"), endpoints("connect/endpoints")
+    multicast = json.loads(conf.get_json("scouting/multicast/enabled"))
+    return bool(listen) and all(_endpoint_loopback(e) for e in listen) and not connect and multicast is False

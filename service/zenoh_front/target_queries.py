@@ -65,6 +65,9 @@ class TargetQueries:
     ) -> None:
         self.registry = registry
         self.options = options
+        # whether the session can be reached from this machine only (set by the front end once it
+        # knows its configuration): without a token, the only case target changes are open
+        self.loopback = False
         self._count_error = count_error
         self._count_answered = count_answered
 
@@ -96,7 +99,7 @@ class TargetQueries:
                 opts.api_token,
                 token_of(None if query.attachment is None else query.attachment.to_bytes()),
                 action=f"{action} of target {name!r} over Zenoh",
-                loopback=opts.loopback,
+                loopback=self.loopback,
             )
         if action == "list":
             listing = [target_info(model, fixed) for model, fixed in registry.profiles()]
