@@ -12,6 +12,12 @@ multicast scouting off: :func:`service.zenoh_front.options.loopback_only`, read 
 session's own configuration): elsewhere they are refused with ``forbidden``, and the service says
 so when it starts (:func:`startup_warnings` for HTTP, the Zenoh front end for Zenoh).
 Tokens are compared in constant time (``hmac.compare_digest``).
+
+Browsers: a page of another site must not drive the service through the operator's browser (a
+form POST needs no CORS preflight, a WebSocket none at all), so :func:`check_browser_request`
+refuses a request whose ``Origin`` is not the service's own ``Host``, and, on a loopback service
+without a token, a ``Host`` that is not a loopback name (DNS rebinding).  Programs that send no
+``Origin`` (curl, the client library) are not affected.
 """
 
 from __future__ import annotations
@@ -81,3 +87,26 @@ def startup_warnings(settings: Settings) -> list[str]:
             "over HTTP is refused; set FCM_PEOPLE_API_TOKEN (or --api-token-file) to allow it"
         )
     return warnings  # Zenoh's is logged by the front end, which knows its session's configuration
+
+
+_LOOPBACK_NAMES = frozenset({"localhost", "127.0.0.1", "::1", "[::1]"})
+
+
+def check_browser_request(host: str | None, origin: str | None, *, loopback_without_token: bool) -> None:
+    """Refuse a cross-site browser request (``Origin`` not ``Host``) and, with
+    ``loopback_without_token``, a ``Host`` that is not a loopback name; ``forbidden`` either way."""
+    from urllib.parse import urlsplit
+
+    host = (host or "").strip().lower()
+    if origin is not None and (origin == "null" or urlsplit(origin.strip()).netloc.lower() != host):
+        raise ServiceFault(
+            ErrorCode.FORBIDDEN,
+            f"cross-site request refused: Origin {origin!r} is not this service ({host or 'no Host'})",
+        )
+    name = host.rsplit(":", 1)[0] if not host.endswith("]") else host
+    if loopback_without_token and host and name not in _LOOPBACK_NAMES:
+        raise ServiceFault(
+            ErrorCode.FORBIDDEN,
+            f"Host {host!r} is not a loopback name: without an API token this service only answers "
+            "target changes and the live view addressed to localhost / 127.0.0.1 / [::1]",
+        )

@@ -34,6 +34,8 @@ from service.settings import Settings
 
 pytestmark = pytest.mark.integration  # starts servers, sessions or commands
 
+LOCAL = {"host": "localhost"}  # what a browser on this machine sends (the TestClient sends "testserver")
+
 REPO = Path(__file__).resolve().parents[1]
 STATIC = REPO / "service" / "static"
 WAIT = 20.0
@@ -281,7 +283,7 @@ def test_a_slow_viewer_skips_frames_and_holds_nothing(result: bytes) -> None:
 @pytest.fixture()
 def client(tmp_path: Path) -> Any:
     settings = Settings(zenoh_enabled=False, models_dir=copy_models(tmp_path), enrol_cache_frames=2)
-    with TestClient(create_app(settings)) as http:
+    with TestClient(create_app(settings), base_url="http://localhost") as http:
         yield http
 
 
@@ -318,7 +320,7 @@ def test_docs_are_served_from_local_assets(client: TestClient) -> None:
 
 
 def test_hello_carries_the_overlay_style_and_frames_follow_detections(client: TestClient) -> None:
-    with client.websocket_connect("/view/ws") as socket:
+    with client.websocket_connect("/view/ws", headers=LOCAL) as socket:
         hello = socket.receive_json()
         assert hello["type"] == "hello" and hello["style"] == overlay_style()
         assert hello["style"]["colours"]["human"] == "#56b4e9" and COLOURS["human"] == (86, 180, 233)
@@ -333,9 +335,15 @@ def test_hello_carries_the_overlay_style_and_frames_follow_detections(client: Te
 
 def test_too_many_viewers_are_told_to_come_back(tmp_path: Path) -> None:
     settings = Settings(zenoh_enabled=False, models_dir=copy_models(tmp_path), view_max_viewers=1)
-    with TestClient(create_app(settings)) as http, http.websocket_connect("/view/ws") as first:
+    with (
+        TestClient(create_app(settings), base_url="http://localhost") as http,
+        http.websocket_connect("/view/ws", headers=LOCAL) as first,
+    ):
         assert first.receive_json()["type"] == "hello"
-        with http.websocket_connect("/view/ws") as second, pytest.raises(WebSocketDisconnect) as closed:
+        with (
+            http.websocket_connect("/view/ws", headers=LOCAL) as second,
+            pytest.raises(WebSocketDisconnect) as closed,
+        ):
             second.receive_json()
         assert closed.value.code == 1013
 
@@ -397,3 +405,21 @@ def test_the_page_files_are_package_data() -> None:
     files = [p.relative_to(REPO / "service").as_posix() for p in STATIC.iterdir()]
     assert "static/view.html" in files
     assert [f for f in files if not any(fnmatch.fnmatch(f, g) for g in globs)] == []
+
+
+def test_other_sites_cannot_watch_or_hold(client: TestClient) -> None:
+    """A page of another site (its Origin) or a rebound name (a Host that is not loopback, on a
+    service without a token) gets neither the live view nor a held frame."""
+    from starlette.websockets import WebSocketDisconnect
+
+    for headers in ({"origin": "http://evil.example"}, {"host": "evil.example:8000"}):
+        with (
+            pytest.raises(WebSocketDisconnect) as refused,
+            client.websocket_connect("/view/ws", headers=headers),
+        ):
+            pass
+        assert refused.value.code == 1008
+        held = client.post("/view/hold", json={"robot": "http", "frame_id": "x"}, headers=headers)
+        assert held.status_code == 403 and held.json()["error"]["code"] == "forbidden", held.text
+    with client.websocket_connect("/view/ws", headers={**LOCAL, "origin": "http://localhost"}) as same_site:
+        assert same_site.receive_json()["type"] == "hello"

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from service.auth import check_token, configured_token, token_of
+from service.auth import check_browser_request, check_token, configured_token, token_of
 from service.core.detector import Detector
 from service.errors import ErrorCode, ServiceFault
 from service.targets import TargetRegistry
@@ -54,6 +54,11 @@ Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_BEARER)]
 
 def _check(request: Request, state: ServiceState, loopback: bool) -> None:
     try:
+        check_browser_request(
+            request.headers.get("host"),
+            request.headers.get("origin"),
+            loopback_without_token=loopback and configured_token(state.settings) is None,
+        )
         check_token(
             configured_token(state.settings),
             token_of(request.headers.get("authorization")),

@@ -50,11 +50,12 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.websockets import WebSocketDisconnect
 
+from service.auth import check_browser_request, configured_token
 from service.core.overlay import overlay_style
 from service.errors import ErrorCode, ServiceFault
 from service.live import LiveBoard, TooManyViewers
 
-from .deps import State
+from .deps import State, TargetToken
 from .errors import error_responses
 from .state import ServiceState
 
@@ -66,6 +67,7 @@ router = APIRouter(tags=["live view"])
 STATIC = Path(str(resources.files("service") / "static"))
 PAGE = "view.html"
 STATUS_EVERY_S = 1.0
+SEND_TIMEOUT_S = 5.0  # a viewer that reads nothing for this long is dropped
 # Everything from this origin; previews are data: URLs; no inline script or style.
 CSP = (
     "default-src 'self'; img-src 'self' data:; script-src 'self'; style-src 'self'; connect-src 'self'; "
@@ -73,6 +75,7 @@ CSP = (
 )
 _WS_TRY_AGAIN_LATER = 1013
 _WS_GOING_AWAY = 1001
+_WS_POLICY_VIOLATION = 1008
 
 
 def _docs_assets() -> Path:
@@ -112,9 +115,10 @@ async def view_page() -> Response:
     "/view/hold",
     status_code=204,
     summary="Keep a shown frame available for enrolment by reference while a name is typed",
-    responses=error_responses(422, 503),
+    responses=error_responses(401, 403, 422, 503),
 )
-async def hold(body: HoldRequest, state: State) -> None:
+async def hold(body: HoldRequest, state: State, _token: TargetToken) -> None:
+    """Part of enrolment, so under the same token as enrolment (and the same origin checks)."""
     board, targets = state.live, state.targets
     recent = None if targets is None else targets.recent
     if board is None or recent is None:
@@ -155,6 +159,16 @@ def _status(state: ServiceState, board: LiveBoard) -> dict[str, Any]:
 async def live(websocket: WebSocket) -> None:
     state: ServiceState = websocket.app.state.service
     board = state.live
+    try:  # a page of another site must not watch the cameras through the operator's browser
+        check_browser_request(
+            websocket.headers.get("host"),
+            websocket.headers.get("origin"),
+            loopback_without_token=state.settings.http_loopback and configured_token(state.settings) is None,
+        )
+    except ServiceFault as fault:
+        log.warning("live view refused: %s", fault.message)
+        await websocket.close(_WS_POLICY_VIOLATION, fault.message[:120])
+        return
     await websocket.accept()
     if board is None or board.closed:
         await websocket.close(_WS_TRY_AGAIN_LATER, "the service is starting or stopping")
@@ -178,7 +192,7 @@ async def live(websocket: WebSocket) -> None:
 async def _serve_viewer(
     websocket: WebSocket, state: ServiceState, board: LiveBoard, changed: asyncio.Event
 ) -> None:
-    await websocket.send_json(_hello(websocket.app, board))
+    await _send(websocket.send_json(_hello(websocket.app, board)))
     gone = asyncio.ensure_future(_until_disconnect(websocket))
     sent: dict[str, int] = {}
     next_status = 0.0
@@ -189,11 +203,11 @@ async def _serve_viewer(
                 await websocket.close(_WS_GOING_AWAY, "the service is stopping")
                 return
             for shot in board.snapshots(sent):
-                await websocket.send_text(shot.message)
+                await _send(websocket.send_text(shot.message))
                 sent[shot.robot] = shot.seq
             now = time.monotonic()
             if now >= next_status:
-                await websocket.send_json(_status(state, board))
+                await _send(websocket.send_json(_status(state, board)))
                 next_status = now + STATUS_EVERY_S
             waiter = asyncio.ensure_future(changed.wait())
             await asyncio.wait(
@@ -204,6 +218,15 @@ async def _serve_viewer(
             waiter.cancel()
     finally:
         gone.cancel()
+
+
+async def _send(sending: Any) -> None:
+    """One send to a viewer, given up after :data:`SEND_TIMEOUT_S`: a viewer that does not read
+    loses its place instead of holding it (``OSError`` ends the viewer's loop)."""
+    try:
+        await asyncio.wait_for(sending, SEND_TIMEOUT_S)
+    except TimeoutError:
+        raise OSError(f"the viewer read nothing for {SEND_TIMEOUT_S} s") from None
 
 
 async def _until_disconnect(websocket: WebSocket) -> None:
