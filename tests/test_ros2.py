@@ -423,6 +423,10 @@ def test_bad_input_is_logged_never_fatal(
     robot.put(key, b"\x00\x01\x00\x00garbage")  # malformed CDR, no attachment
     time.sleep(0.2)
     publish(robot, cfg.depth_topic, image_msg(frame.color, "rgb8", stamp), 2)  # wrong encoding for depth
+    # one at a time: a robot's newest pair replaces a pending one (latest wins)
+    deadline = time.monotonic() + WAIT
+    while ("bare", "bad_encoding") not in set(metrics.errors) and time.monotonic() < deadline:
+        time.sleep(0.01)
     publish(
         robot, cfg.depth_topic, image_msg(frame.depth[:100], "16UC1", stamp + 1), 3
     )  # not camera_info's size

@@ -541,6 +541,12 @@
 
   function renderTargets() {
     const list = $("targets");
+    const shown = Array.from(list.children, (item) => item.dataset.target).join("\n");
+    if (shown === targets.map((t) => t.name).join("\n") && shown !== "") {
+      // the same targets: keep their rows (a focused or armed Delete button stays as it is)
+      renderTargetsSeen();
+      return;
+    }
     list.textContent = "";
     $("no-targets").hidden = targets.length > 0;
     for (const target of targets) {
