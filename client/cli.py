@@ -113,6 +113,12 @@ def add_client_parsers(subparsers: Any) -> None:
     z.add_argument("--listen", "-l", action="append", default=[], help="endpoint to listen on (repeatable)")
     z.add_argument("--config", "-c", help="Zenoh JSON5 configuration file")
     z.add_argument("--key-prefix", default="fcm", help="key prefix, as the service's (default fcm)")
+    z.add_argument(
+        "--token-with-frames",
+        action="store_true",
+        help="attach $FCM_PEOPLE_API_TOKEN to every frame (a service with token_for_detect; every "
+        "subscriber of the frames key sees it: trusted networks only)",
+    )
     floor = send.add_argument_group("floor (sent with every frame)")
     floor.add_argument("--sensor-height", type=float, help="camera height above the floor, metres")
     floor.add_argument("--pitch", type=float, default=0.0, help="camera pitch, degrees (down is positive)")
@@ -310,6 +316,7 @@ def _sender(args: argparse.Namespace, robot: str, on_result: Any) -> Any:
         config_file=args.config,
         on_result=on_result,
         pending_ttl_s=max(args.timeout, 1.0),
+        token_with_frames=args.token_with_frames,
         **floor,
     )
 

@@ -146,9 +146,12 @@ class ZenohSender:
     max_queued : int
         Bound of the queue behind :meth:`results` (oldest results dropped beyond it).
     token : str, optional
-        The service's API token, sent as the attachment ``Bearer <token>`` of target queries
-        (and of frames and detect queries, which need it when the service says so); default:
-        ``$FCM_PEOPLE_API_TOKEN`` when set.
+        The service's API token, sent as the attachment ``Bearer <token>`` of target queries only
+        (the queryable is the service's); default: ``$FCM_PEOPLE_API_TOKEN`` when set.
+    token_with_frames : bool
+        Also attach the token to frames and detect queries, for a service with
+        ``token_for_detect``.  A frame's attachment reaches every subscriber of the frames key:
+        use it only on a network whose peers are trusted (Zenoh TLS and access control).
     """
 
     def __init__(
@@ -170,6 +173,7 @@ class ZenohSender:
         pending_ttl_s: float = 10.0,
         max_queued: int = 64,
         token: str | None = None,
+        token_with_frames: bool = False,
     ) -> None:
         if not robot or _WILDCARDS & set(robot):
             raise ValueError(f"robot id must be one key chunk without '/' or wildcards, got {robot!r}")
@@ -199,7 +203,8 @@ class ZenohSender:
         self._zenoh: Any = None
         self._seq = itertools.count(1)
         self._lock = threading.Lock()
-        self._attachment = attachment(token)
+        self._target_attachment = attachment(token)
+        self._attachment = self._target_attachment if token_with_frames else None  # frames, detect
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -449,7 +454,7 @@ class ZenohSender:
         start = time.perf_counter()
         try:
             replies = list(
-                self._session.get(key, payload=payload, attachment=self._attachment, timeout=timeout)
+                self._session.get(key, payload=payload, attachment=self._target_attachment, timeout=timeout)
             )
         except self._zenoh.ZError as exc:
             raise ConnectionFailed(f"zenoh: query {key} failed ({exc})") from None

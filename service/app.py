@@ -3,7 +3,7 @@
 ``create_app(settings)`` builds the app without loading anything; its lifespan then
 
 1. loads the detector once (``load_detector``, with every target profile of
-   ``<models>/targets/``; a bad model file stops the start-up with the model's own message),
+   ``<state>/targets/``; a bad model file stops the start-up with the model's own message),
    builds its colour table in the background when no target needed it already
    (``service.pipeline.warm_colour_table``: 0.9 s that readiness no longer waits for;
    detection without targets never reads it, an early enrolment waits for it), and
@@ -51,7 +51,7 @@ from service.api.state import ServiceState
 from service.auth import startup_warnings
 from service.core.detector import Detector
 from service.live import LiveBoard
-from service.logs import JsonFormatter, configure_logging
+from service.logs import configure_logging
 from service.memory import freeze_startup_objects, keep_freed_heap
 from service.metrics import ServiceMetrics
 from service.pipeline import warm_colour_table
@@ -60,7 +60,7 @@ from service.settings import Settings
 if TYPE_CHECKING:
     from service.targets import TargetRegistry
 
-__all__ = ["JsonFormatter", "configure_logging", "create_app", "run"]
+__all__ = ["create_app", "run"]
 
 log = logging.getLogger("service")
 

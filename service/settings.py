@@ -175,7 +175,7 @@ class Settings(BaseSettings):
     )
     body_grace_s: float = Field(2.0, ge=0, le=600, description="seconds before min_body_rate applies")
 
-    # who may change targets (service/api/auth.py)
+    # who may change targets (service/auth.py)
     api_token: SecretStr | None = Field(
         None,
         description="token for enrolling and deleting targets (HTTP 'Authorization: Bearer', Zenoh "
@@ -288,9 +288,9 @@ class Settings(BaseSettings):
             self.api_token = SecretStr(token)
         if self.api_token is not None:
             token = self.api_token.get_secret_value()
-            if len(token) < 16 or any(c.isspace() or not c.isprintable() for c in token):
+            if len(token) < 16 or any(c.isspace() or not c.isprintable() or not c.isascii() for c in token):
                 raise ValueError(
-                    "api_token must be at least 16 printable characters without spaces "
+                    "api_token must be at least 16 printable ASCII characters without spaces "
                     "(for instance: python -c 'import secrets; print(secrets.token_urlsafe(32))')"
                 )
         if self.token_for_detect and self.api_token is None:

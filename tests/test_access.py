@@ -121,7 +121,15 @@ def test_zenoh_target_queries_and_detection_need_the_token(
     wrong = "wrong-token-12345678"
     with ZenohSender("r2", mode="peer", connect=[endpoint], overrides=NO_SCOUTING, token=wrong) as bad:
         assert _ask_until_answered(bad).code == "forbidden"
-    with ZenohSender("r3", mode="peer", connect=[endpoint], overrides=NO_SCOUTING, token=TOKEN) as good:
+    # the token goes with target queries only, unless the robot is told to send it with frames
+    with ZenohSender("r3", mode="peer", connect=[endpoint], overrides=NO_SCOUTING, token=TOKEN) as admin:
+        assert _ask_until_answered(admin).code == "not_found"
+        with pytest.raises(RequestRejected) as info:
+            admin.detect(wire, timeout=WAIT)
+        assert info.value.code == "unauthorized"
+    with ZenohSender(
+        "r4", mode="peer", connect=[endpoint], overrides=NO_SCOUTING, token=TOKEN, token_with_frames=True
+    ) as good:
         assert _ask_until_answered(good).code == "not_found"
         assert len(good.detect(wire, timeout=WAIT).domains) == 2
         assert good.wait_for_service(WAIT)
@@ -152,6 +160,8 @@ def test_token_settings_and_parsing(tmp_path: Path) -> None:
     assert Settings(api_token_file=path).api_token.get_secret_value() == TOKEN  # type: ignore[union-attr]
     with pytest.raises(ValueError, match="at least 16"):
         Settings(api_token="short")
+    with pytest.raises(ValueError, match="ASCII"):
+        Settings(api_token="é" * 20)  # HTTP headers could never carry it
     with pytest.raises(ValueError, match="needs api_token"):
         Settings(token_for_detect=True)
     assert str(Settings(api_token=TOKEN)).count(TOKEN) == 0  # never printed

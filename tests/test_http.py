@@ -488,7 +488,7 @@ def test_flags_override_environment(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_json_log_lines() -> None:
     import logging
 
-    from service.app import JsonFormatter
+    from service.logs import JsonFormatter
 
     record = logging.LogRecord("service.http", logging.INFO, "", 0, "refused %s", ("x",), None)
     record.code = "bad_frame"

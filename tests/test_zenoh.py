@@ -699,3 +699,13 @@ def test_each_robots_floor_is_tracked_and_is_the_prior_of_its_next_fit(
     }  # near r1's track
     assert floors[2] == floors[0]  # r2 has no track yet
     assert front.floors is not None and len(front.floors) == 2
+
+
+def test_robot_names_are_one_plain_key_chunk_and_not_the_services_own(detector: Detector) -> None:
+    from servers import front_options
+
+    front = ZenohFront(detector, front_options("tcp/127.0.0.1:1"))  # never started
+    assert front._robot_of("fcm/r1/frame", "frame") == "r1"
+    # "http" holds the HTTP detections (recent frames, metrics, live view): no robot takes it over
+    for key in ("fcm/http/frame", "fcm/*/frame", "fcm/a/b/frame", "other/r1/frame"):
+        assert front._robot_of(key, "frame") is None, key

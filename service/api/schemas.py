@@ -7,6 +7,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
+from service.core.loading import TARGET_NAME_PATTERN
+
 __all__ = [
     "DetectResponse",
     "DomainResult",
@@ -108,7 +110,7 @@ class DetectResponse(BaseModel):
 
 
 class TargetInfo(BaseModel):
-    name: str = Field(description="[a-z0-9_-]{1,64}")
+    name: str = Field(description=TARGET_NAME_PATTERN.pattern)
     threshold: float
     fuzziness: float
     fixed: bool = Field(description="loaded from a fixed model file (--target), not enrolled: read-only")

@@ -32,6 +32,7 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.core.frame import FrameError
+from service.core.loading import TARGET_NAME_PATTERN
 from service.core.models import ClassifierModel
 from service.errors import ErrorCode, ServiceFault, fault_of
 from service.frames import frame_from_upload
@@ -78,9 +79,11 @@ _THRESHOLD_SCHEMA = {
 _HALF = MAX_EXAMPLES // 2
 _FILE = {"type": "array", "items": {"type": "string", "format": "binary"}, "maxItems": _HALF}
 _DOMAIN_IDS = {"type": "array", "items": {"type": "integer", "minimum": 0}, "maxItems": _HALF}
-NAME_PATTERN = "^[a-z0-9_-]{1,64}$"
+NAME_PATTERN = f"^{TARGET_NAME_PATTERN.pattern}$"
 # the pattern in the schema only: check_name answers 400 bad_name (not 422) for other names
-TargetName = Annotated[str, Path(json_schema_extra={"pattern": NAME_PATTERN}, description="[a-z0-9_-]{1,64}")]
+TargetName = Annotated[
+    str, Path(json_schema_extra={"pattern": NAME_PATTERN}, description=TARGET_NAME_PATTERN.pattern)
+]
 FRAME_REFERENCE_SCHEMA: dict[str, Any] = {
     "type": "object",
     "required": ["robot", "frame_id", "domain_id"],

@@ -1,7 +1,7 @@
 """Target profiles: learn a person's clothes from a few examples while the service runs.
 
 A *target* is a named colour model (fuzzy colour histogram §4.1 + FCM §5.1, c = 2, m = 2,
-threshold 0.65 by default) stored as ``<models>/targets/<name>.json``: a ``fcm-people/
+threshold 0.65 by default) stored as ``<state>/targets/<name>.json`` (the state directory): a ``fcm-people/
 target-model`` file (:mod:`service.core.models`, versioned JSON) whose ``provenance`` records
 every example it was learned from (frame id, how the domain was chosen, pixel counts, its
 human membership), the negative counts by source, the training method and the date.

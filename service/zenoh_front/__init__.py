@@ -60,7 +60,9 @@ codes (also the metrics' ``reason``), shared with HTTP where they mean the same:
 full), ``too_many_robots``, ``not_ready`` (shutting down) and ``internal``; enrolment adds
 ``bad_name``, ``bad_example`` (empty mask, no such domain, not a human domain, no colour),
 ``unknown_frame`` (a reference to a frame that is not, or no longer, among the recent ones),
-``not_found`` and ``conflict``.
+``not_found`` and ``conflict``; the API token (:mod:`service.auth`) adds ``unauthorized`` (no
+token in the query's attachment) and ``forbidden`` (a wrong one, or none configured on a session
+reachable beyond this machine).
 
 Notes
 -----

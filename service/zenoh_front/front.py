@@ -28,7 +28,10 @@ from .replies import JSON, drop, error_payload, reply_err
 from .slots import LatestFrameSlots, Offer
 from .target_queries import TargetQueries, target_of
 
-__all__ = ["FrontStats", "ZenohFront"]
+__all__ = ["RESERVED_ROBOTS", "FrontStats", "ZenohFront"]
+
+# robot names the service uses itself (HTTP detections are kept and counted as robot "http")
+RESERVED_ROBOTS = frozenset({"http"})
 
 log = logging.getLogger("service.zenoh_front")
 
@@ -167,7 +170,7 @@ class ZenohFront:
         if not (key.startswith(head) and key.endswith(tail)):
             return None
         robot = key[len(head) : len(key) - len(tail)]
-        if not robot or "/" in robot or WILDCARD_CHARS & set(robot):
+        if not robot or "/" in robot or WILDCARD_CHARS & set(robot) or robot in RESERVED_ROBOTS:
             return None
         return robot
 
