@@ -140,6 +140,7 @@ def _start_ros2(state: ServiceState) -> Any:
         state.metrics,
         processes=state.processes,
         floors=front.floors,
+        live=state.live,
     ).start()
 
 

@@ -38,6 +38,7 @@ from client.ros_images import (
 from service.core.frame import Frame, Intrinsics
 from service.core.loading import load_detector
 from service.core.results import detection_to_dict
+from service.live import LiveBoard
 from service.metrics import ServiceMetrics
 from service.ros2 import (
     Ros2Front,
@@ -258,9 +259,13 @@ def service(detector: Any) -> Iterator[tuple[str, Ros2Front, Recorder]]:
     with ZenohFront(detector, options, metrics) as front:
         assert front.session is not None
         ros2_options = replace(Ros2Options.from_settings(Settings(ros2_slop_s=0.01)), robots=robots)
-        ros2 = Ros2Front(front.session, detector, ros2_options, metrics)
-        with ros2:
-            yield endpoint, ros2, metrics
+        board = LiveBoard()  # the live view's board, fed as the service feeds it
+        ros2 = Ros2Front(front.session, detector, ros2_options, metrics, live=board)
+        try:
+            with ros2:
+                yield endpoint, ros2, metrics
+        finally:
+            board.close()
 
 
 @pytest.fixture(scope="module")
@@ -393,6 +398,12 @@ def test_camera_topics_in_detections_out(
         and t.endswith(f"vision_msgs::msg::dds_::Detection2DArray_/{hashes[DETECTIONS_TYPE]}/::,10:,:,:,,")
         for t in tokens
     )
+
+    # the service passes its live view's board to the ROS 2 front end, as to the Zenoh one
+    deadline = time.monotonic() + WAIT
+    while not any(s.robot == "tb4" for s in ros2.live.snapshots()) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert any(s.robot == "tb4" for s in ros2.live.snapshots())
 
 
 def wait_for_camera_info(ros2: Ros2Front, name: str, shape: tuple[int, int]) -> None:

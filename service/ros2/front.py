@@ -139,8 +139,10 @@ class Ros2Front:
         *,
         processes: Any = None,
         floors: Any = None,
+        live: Any = None,
     ) -> None:
         self.session = session
+        self.live = live  # service.live.LiveBoard: each robot's latest frame for the live view
         self._source = source if isinstance(source, TargetRegistry) else FixedDetector(source)
         self.options = options
         self.metrics = metrics
@@ -543,6 +545,8 @@ class Ros2Front:
                 raise
             self._report(robot, fault.code, f"{fault.message}; frame dropped")
             return
+        if self.live is not None:  # stores references, never waits
+            self.live.offer(name, lambda: frame, outcome.result)
         result = json.loads(outcome.result)
         header = pending.depth.header
         detections, domains = detection_messages(
