@@ -278,7 +278,8 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
         "serve",
         help="run the HTTP and Zenoh service",
         description="Run the service: HTTP (uvicorn) and Zenoh, models loaded once. Every flag "
-        "overrides its FCM_PEOPLE_* environment variable (e.g. --port / FCM_PEOPLE_PORT).",
+        "overrides its FCM_PEOPLE_* environment variable (e.g. --port / FCM_PEOPLE_PORT; --pipeline is "
+        "FCM_PEOPLE_MODE and --mode, the Zenoh mode, FCM_PEOPLE_ZENOH_MODE).",
     )
     serve.add_argument("--host", help="HTTP bind address (default 127.0.0.1; 0.0.0.0 in containers)")
     serve.add_argument("--port", type=int, help="HTTP port (default 8000)")
