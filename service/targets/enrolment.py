@@ -3,6 +3,7 @@ negative histograms, and train the target's FCM model (§5.1)."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -231,12 +232,8 @@ def train_parts(
     record["threshold"] = round(chosen, 4)
     model.provenance["training"] = record
     if chosen != model.threshold:
-        model = ClassifierModel(**{**_fields(model), "threshold": chosen})
+        model = dataclasses.replace(model, threshold=chosen)
     return model
-
-
-def _fields(model: ClassifierModel) -> dict[str, Any]:
-    return {k: getattr(model, k) for k in model.__dataclass_fields__}
 
 
 def _leave_one_out(model: ClassifierModel, samples: np.ndarray, which: range, *, own: bool) -> np.ndarray:
@@ -251,8 +248,7 @@ def _leave_one_out(model: ClassifierModel, samples: np.ndarray, which: range, *,
         classes = model.cluster_classes[keep]
         if not (classes == 0).any() or not (classes != 0).any():
             continue
-        fields = {**_fields(model), "centres": model.centres[keep], "cluster_classes": classes}
-        reduced = ClassifierModel(**fields)
+        reduced = dataclasses.replace(model, centres=model.centres[keep], cluster_classes=classes)
         out.append(float(reduced.membership(samples[j : j + 1])[0]))
     return np.asarray(out if out else [0.0])
 
