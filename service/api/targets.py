@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import asyncio
 import functools
-import json
 import logging
 from typing import Annotated, Any
 
@@ -46,7 +45,7 @@ from service.targets import (
     check_name,
     decode_mask,
     enrolment_to_dict,
-    parse_references,
+    parse_reference_body,
     target_info,
 )
 
@@ -300,19 +299,8 @@ def _threshold(text: str | None) -> float:
 
 
 def _enrol_references(registry: TargetRegistry, name: str, body: bytes) -> EnrolmentResult:
-    try:
-        data = json.loads(body)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ServiceFault(
-            ErrorCode.BAD_REQUEST, f"enrolment by reference: the body is not JSON ({exc})"
-        ) from None
-    refs, threshold = parse_references(data)
-    return registry.enrol_references(
-        name,
-        refs,
-        threshold=_threshold(None if threshold is None else str(threshold)),
-        command=f"POST /v1/targets/{name}",
-    )
+    refs, threshold = parse_reference_body(body)
+    return registry.enrol_references(name, refs, threshold=threshold, command=f"POST /v1/targets/{name}")
 
 
 def _enrol_work(

@@ -76,7 +76,7 @@ from service.targets.negatives import (
     shipped_generic_negatives,
 )
 from service.targets.payloads import decode_enrolment, decode_mask
-from service.targets.references import FrameRef, enrol_by_reference, parse_references
+from service.targets.references import FrameRef, enrol_by_reference, parse_reference_body, parse_references
 from service.targets.registry import (
     FixedDetector,
     TargetRegistry,
@@ -105,6 +105,7 @@ __all__ = [
     "enrolment_to_dict",
     "generic_for",
     "load_generic_negatives",
+    "parse_reference_body",
     "parse_references",
     "pennfudan_person_parts",
     "pennfudan_person_pixels",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -88,6 +89,20 @@ def parse_references(data: Any) -> tuple[list[FrameRef], float | None]:
             )
         seen[key3] = ref.role
     return refs, None if threshold is None else float(threshold)
+
+
+def parse_reference_body(body: bytes) -> tuple[list[FrameRef], float]:
+    """An enrolment by reference as HTTP and Zenoh receive it (JSON bytes, see
+    :func:`parse_references`): its references and threshold (:data:`DEFAULT_THRESHOLD` when not
+    given); :class:`EnrolmentError` ``bad_request`` when the bytes are not JSON or malformed."""
+    try:
+        data = json.loads(body)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise EnrolmentError(
+            f"enrolment by reference: the body is not JSON ({exc})", code="bad_request"
+        ) from None
+    refs, threshold = parse_references(data)
+    return refs, DEFAULT_THRESHOLD if threshold is None else threshold
 
 
 def cached_histogram(detector: Detector, domain: CachedDomain) -> np.ndarray:

@@ -25,7 +25,7 @@ from service.targets import (
     TargetRegistry,
     decode_enrolment,
     enrolment_to_dict,
-    parse_references,
+    parse_reference_body,
     target_info,
 )
 
@@ -124,22 +124,14 @@ class TargetQueries:
         data = payload.to_bytes()
         command = f"zenoh {opts.prefix}/targets/{name}/enrol"
         if data.lstrip()[:1] == b"{":  # by reference: JSON (the upload starts with b"FCME")
-            try:
-                body = json.loads(data)
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-                raise ServiceFault(
-                    ErrorCode.BAD_REQUEST, f"enrolment by reference: not JSON ({exc})"
-                ) from None
-            refs, threshold = parse_references(body)
-            result = registry.enrol_references(
-                name, refs, threshold=DEFAULT_THRESHOLD if threshold is None else threshold, command=command
-            )
+            refs, threshold = parse_reference_body(data)
+            result = registry.enrol_references(name, refs, threshold=threshold, command=command)
         else:
-            examples, threshold = decode_enrolment(data, decode)
+            examples, given = decode_enrolment(data, decode)
             result = registry.enrol(
                 name,
                 examples,
-                threshold=DEFAULT_THRESHOLD if threshold is None else threshold,
+                threshold=DEFAULT_THRESHOLD if given is None else given,
                 command=command,
             )
         return json.dumps(enrolment_to_dict(result)).encode()
