@@ -2,12 +2,12 @@
 
 A router (a Python session in router mode, as ``docker/zenoh-router/router.py``, multicast
 scouting off) runs in a subprocess on a loopback port; the service's Zenoh front end (in this
-process, shipped models) and a robot (``client.ZenohSender``) both connect to it.  Each round
+process, shipped models) and a robot (``client.ZenohSender``) both connect to it.  Each restart
 kills the router (SIGKILL: no goodbye on its links), waits ``--down`` seconds, starts it again,
 and measures the time from the new router's listening until a robot gets a result again, by a
 detect query (request/reply) and by a published frame (pub/sub).  Prints one row per pairing.
 
-    python bench/reconnect.py [--rounds 3] [--down 2] [--zenoh-defaults]
+    python bench/reconnect.py [--restarts 3] [--down 2] [--zenoh-defaults]
 
 ``--zenoh-defaults`` drops the reconnection settings ``client.zenoh_sender.zenoh_config`` adds
 (``RECONNECT_DEFAULTS``), to compare with zenoh's own (retry after 1, 2, then every 4 s).
@@ -74,7 +74,7 @@ def until_result(sender: zs.ZenohSender, frame: bytes, how: str, limit: float = 
     return float("inf")
 
 
-def run_pairing(service_mode: str, robot_mode: str, rounds: int, down: float) -> dict[str, list[float]]:
+def run_pairing(service_mode: str, robot_mode: str, restarts: int, down: float) -> dict[str, list[float]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     frame = base_frames()[0]
     router, _ = start_router(endpoint)
@@ -85,7 +85,7 @@ def run_pairing(service_mode: str, robot_mode: str, rounds: int, down: float) ->
         del front
         with zs.ZenohSender("r1", mode=robot_mode, connect=[endpoint], overrides=NO_MULTICAST) as sender:
             assert until_result(sender, frame, "query", 20.0) < float("inf"), "never connected"
-            for _ in range(rounds):
+            for _ in range(restarts):
                 router.kill()
                 router.wait()
                 time.sleep(down)
@@ -99,16 +99,16 @@ def run_pairing(service_mode: str, robot_mode: str, rounds: int, down: float) ->
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--restarts", type=int, default=3, help="router restarts per pairing")
     parser.add_argument("--down", type=float, default=2.0)
     parser.add_argument("--zenoh-defaults", action="store_true")
     args = parser.parse_args()
     if args.zenoh_defaults:
         zs.RECONNECT_DEFAULTS.clear()
     print(f"reconnection settings: {zs.RECONNECT_DEFAULTS or 'zenoh defaults'}; router down {args.down} s")
-    print(f"{'service':<8} {'robot':<8} {'query: s after return (each round)':<40} pub/sub")
+    print(f"{'service':<8} {'robot':<8} {'query: s after return (each restart)':<40} pub/sub")
     for service_mode, robot_mode in (("client", "client"), ("peer", "client"), ("peer", "peer")):
-        got = run_pairing(service_mode, robot_mode, args.rounds, args.down)
+        got = run_pairing(service_mode, robot_mode, args.restarts, args.down)
 
         def cell(values: list[float]) -> str:
             shown = " ".join("never" if v == float("inf") else f"{v:.2f}" for v in values)

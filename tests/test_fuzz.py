@@ -166,10 +166,10 @@ def _rss_kib(pid: int) -> int:
 
 @pytest.mark.slow
 def test_long_fuzz_keeps_memory_level(tmp_path: Path) -> None:
-    """``fcm-people serve`` (HTTP and a Zenoh peer) fuzzed in rounds of ``FCM_FUZZ_CASES``
+    """``fcm-people serve`` (HTTP and a Zenoh peer) fuzzed in passes of ``FCM_FUZZ_CASES``
     (10,000) HTTP cases and a fifth of that over Zenoh: no 5xx, no ``internal``, and its RSS
-    settles: measured after each of 4 rounds (the first fills the allocator's pools; the frames
-    kept for enrolment by reference are off, so that they do not count), the last round adds
+    settles: measured after each of 4 passes (the first fills the allocator's pools; the frames
+    kept for enrolment by reference are off, so that they do not count), the last pass adds
     less than 1 % and the whole run less than 5 %."""
     cases = int(os.environ.get("FCM_FUZZ_CASES", "10000"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -189,12 +189,12 @@ def test_long_fuzz_keeps_memory_level(tmp_path: Path) -> None:
         assert served._proc is not None
         pid = served._proc.pid
         levels = []
-        for round_ in range(4):
-            fuzz_http(served.url, 10 * round_ + 1, wires=cases * 3 // 4, forms=cases // 4)
-            fuzz_zenoh(session, 10 * round_ + 2, queries=cases // 10, puts=cases // 10)
+        for pass_ in range(4):
+            fuzz_http(served.url, 10 * pass_ + 1, wires=cases * 3 // 4, forms=cases // 4)
+            fuzz_zenoh(session, 10 * pass_ + 2, queries=cases // 10, puts=cases // 10)
             levels.append(_rss_kib(pid))
-        print(f"service RSS after each round: {levels} KiB")
-        # the heap settles: the last round adds under 1 % (no climb), 5 % at most in all
+        print(f"service RSS after each pass: {levels} KiB")
+        # the heap settles: the last pass adds under 1 % (no climb), 5 % at most in all
         assert levels[-1] - levels[-2] <= 0.01 * levels[0], f"RSS {levels} KiB"
         assert levels[-1] <= levels[0] * 1.05, f"RSS {levels} KiB"
         metrics = httpx.get(f"{served.url}/metrics").text
