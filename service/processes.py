@@ -179,37 +179,30 @@ class _WorkerState:
     @staticmethod
     def _cached(detector: Any, frame: Frame, analysis: Any) -> dict[str, Any]:
         """What :func:`service.recent.cached_frame` keeps, with every human domain's features for
-        the detector's target method computed: the histogram (paper) or the body-part features
-        (parts, 32 floats)."""
-        colour = frame.color
-        parts_method = detector.config.target_method == "parts"
+        the detector's target method computed as enrolment would compute them
+        (:func:`service.targets.references.cached_features`): the histogram (paper) or the
+        body-part features (parts, 32 floats), instead of a colour box through the pipe."""
+        from service.recent import cached_frame
+        from service.targets.references import cached_features
+
+        entry = cached_frame("", frame, analysis)
+        method = detector.config.target_method
         domains = []
-        for i, domain in enumerate(analysis.detection.domains):
-            histogram = parts = None
-            if domain.is_human and colour is not None:
-                x0, y0, x1, y1 = domain.box
-                if parts_method:
-                    parts = analysis.part_features[i] if analysis.part_features else None
-                    if parts is None:
-                        crop = colour[y0 : y1 + 1, x0 : x1 + 1]
-                        parts = detector.domain_part_features(crop, analysis.part_labels[i])
-                    parts = [float(v) for v in np.asarray(parts, dtype=FEATURE_DTYPE)]
-                else:
-                    histogram = analysis.histograms[i] if analysis.histograms else None
-                    if histogram is None:
-                        pixels = colour[y0 : y1 + 1, x0 : x1 + 1][analysis.masks[i]]
-                        histogram = detector.colour_histogram(pixels)
-                    histogram = [float(v) for v in np.asarray(histogram, dtype=FEATURE_DTYPE)]
+        for domain in entry.domains:
+            features = None
+            if domain.is_human and entry.has_colour:
+                computed = cached_features(detector, domain, method)
+                features = [float(v) for v in np.asarray(computed, dtype=FEATURE_DTYPE)]
             domains.append(
                 {
                     "human": domain.human,
                     "is_human": domain.is_human,
                     "pixel_count": domain.pixel_count,
-                    "histogram": histogram,
-                    "parts": parts,
+                    "histogram": features if method == "paper" else None,
+                    "parts": features if method == "parts" else None,
                 }
             )
-        return {"frame_id": frame.frame_id, "has_colour": colour is not None, "domains": domains}
+        return {"frame_id": frame.frame_id, "has_colour": entry.has_colour, "domains": domains}
 
 
 def _worker_main(
