@@ -324,6 +324,10 @@ recorder.stop()
 recorder._close()  # writes the file's index
 depth.stop()
 device.close()
+# how many frames the recorder wrote (4 or 5: it records while the frames above are read),
+# as OpenNI2's own player counts them
+played = openni2.Device.open_file(sys.argv[1].encode())
+print(played.playback.get_number_of_frames(played.create_depth_stream()))
 sys.stdout.flush()
 os._exit(0)  # not openni2.unload(): Debian 12's oniShutdown crashes after a recording
 """
@@ -352,6 +356,7 @@ def oni(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if child.returncode == 3:
         pytest.skip("OpenNI2's Dummy device driver is not installed")
     assert child.returncode == 0 and path.is_file(), child.stderr[-500:]
+    (path.parent / "frames").write_text(child.stdout.strip())  # the recording's frame count
     return path
 
 
@@ -364,7 +369,7 @@ def test_an_oni_without_fields_of_view_asks_for_intrinsics(oni: Path) -> None:
 
 
 def test_an_oni_opens_with_given_intrinsics(oni: Path) -> None:
-    # Debian 12's OpenNI2 2.2.0.33 player opens this recording (4 depth frames, 320x240) but
+    # Debian 12's OpenNI2 2.2.0.33 player opens this recording (4 or 5 depth frames, 320x240) but
     # delivers no frame from it: the source then says so after timeout_s instead of blocking.
     from client.capture.openni import OpenNISource
 
@@ -372,7 +377,8 @@ def test_an_oni_opens_with_given_intrinsics(oni: Path) -> None:
     assert isinstance(source, OpenNISource) and not source.live
     source.timeout_s = 1.0
     with source:
-        assert source._device.playback.get_number_of_frames(source._depth) == 4
+        recorded = int((oni.parent / "frames").read_text())
+        assert recorded in (4, 5) and source._device.playback.get_number_of_frames(source._depth) == recorded
         try:
             frame = source.read()
         except CaptureError as exc:
